@@ -11,7 +11,6 @@ import math
 
 import pytest
 
-from auvmj.calibration import build_model
 from auvmj.fidelity import TOLERANCES, metric_deltas, run_fidelity, within_tolerance
 from auvmj.linear.closed_loop import close_loop
 from auvmj.plant import PAPER_PLANT
@@ -19,11 +18,6 @@ from auvmj.sim.episode import EpisodeConfig, run_episode
 from controllers import CONTROLLER_IDS, make
 
 ONE_DEG = math.radians(1.0)
-
-
-@pytest.fixture(scope="module")
-def ideal():
-    return build_model(mode="ideal")
 
 
 @pytest.mark.parametrize("cid", CONTROLLER_IDS)

@@ -6,7 +6,6 @@ import warnings
 import numpy as np
 import pytest
 
-from auvmj.calibration import build_model
 from auvmj.errors import InputError, PhysicsError
 from auvmj.runlog_read import read_run_log
 from auvmj.sim.environment import make_environment
@@ -14,16 +13,6 @@ from auvmj.sim.episode import EpisodeConfig, SaturationWarning, run_episode
 from controllers import make
 
 ONE_DEG = math.radians(1.0)
-
-
-@pytest.fixture(scope="module")
-def ideal():
-    return build_model(mode="ideal")
-
-
-@pytest.fixture(scope="module")
-def realistic():
-    return build_model(mode="realistic")
 
 
 def test_environment_contract(ideal):

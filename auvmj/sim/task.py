@@ -21,6 +21,16 @@ from auvmj.sim.physics import ACTUATOR, PitchPhysics
 TRIM_KEYFRAME = "trim"
 
 
+def reset_to_trim(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+    """Where every episode starts: the ``trim`` keyframe (or the model's defaults), no command."""
+    key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, TRIM_KEYFRAME)
+    if key >= 0:
+        mujoco.mj_resetDataKeyframe(m, d, key)
+    else:
+        mujoco.mj_resetData(m, d)
+    d.ctrl[:] = 0.0
+
+
 class PitchStep(dm_control_rl.Task):
     def __init__(self, amplitude_rad: float, *, step_time_s: float = 0.0, duration_s: float = 10.0) -> None:
         for name, value in (("amplitude_rad", amplitude_rad), ("step_time_s", step_time_s), ("duration_s", duration_s)):
@@ -43,13 +53,7 @@ class PitchStep(dm_control_rl.Task):
         return self.amplitude_rad if t >= self.step_time_s - 1e-12 else 0.0
 
     def initialize_episode(self, physics: PitchPhysics) -> None:
-        m, d = physics.model.ptr, physics.data.ptr
-        key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, TRIM_KEYFRAME)
-        if key >= 0:
-            mujoco.mj_resetDataKeyframe(m, d, key)
-        else:
-            mujoco.mj_resetData(m, d)
-        d.ctrl[:] = 0.0
+        reset_to_trim(physics.model.ptr, physics.data.ptr)
 
     def action_spec(self, physics: PitchPhysics) -> specs.BoundedArray:
         m = physics.model.ptr

@@ -1,0 +1,413 @@
+"""N closed-loop episodes at once: physics in C by ``mujoco.rollout``, controllers in one numpy update.
+
+The batched twin of :class:`auvmj.sim.episode.EpisodeRunner`, with the same names for the same
+things: an episode is an :class:`~auvmj.sim.episode.EpisodeConfig` (controller, amplitude, step
+time, duration, mode, control rate, anti-windup) on its mode's calibrated model or its own; the
+controller runs every ``substeps`` physics steps with a zero-order hold; the result of each episode
+is an :class:`~auvmj.sim.episode.Episode` with the same physics-rate ``signals``, the same
+``metrics`` (:func:`auvmj.linear.metrics.signal_metrics`) and the same ``saturated`` flag.
+
+How one batch runs (:func:`run_batch`):
+
+- Episodes are grouped by what ``rollout`` needs to step them together: the same state size, number
+  of controls, physics timestep and substeps (so ideal and realistic models, and each control rate,
+  form their own groups). Within a group each episode may have its own model (rollout takes one
+  model per episode) and its own duration (the batch runs to the longest; the shorter ones stop
+  being recorded and checked at their own end).
+- One persistent ``mujoco.rollout.Rollout`` thread pool (``threads``, default: the machine's
+  cores) per batch; one rollout call per control period of ``substeps`` physics steps, from the
+  full physics state (``mjSTATE_FULLPHYSICS``: time, qpos, qvel, act, ...) each episode ended the
+  previous period with, under the command held over the period. Between calls, one vectorised
+  update of all controllers (:class:`controllers.bank.DiscreteControllerBank`) on the observations
+  of that state: pitch and pitch rate, the reference from the state's time.
+- What rollout does not carry across calls, measured against the dm_control loop
+  (``tests/test_batch.py``, README "Batched engine"): the constraint solver's warm start
+  (``qacc_warmstart``) is not part of the state, and rollout starts every call from a zero warm
+  start; it matters only while a constraint (the stern plane's end stop) is active, and for these
+  models it never is, so trajectories equal the loop's bit for bit. Rollout's ``sensordata`` is
+  computed inside each step before integration, one step behind the returned state, so the engine
+  reads the observations from the state itself (the sensors are joint positions and velocities).
+- Observations are taken from the state, so the models are compiled without the sensor-history
+  buffers the loop's recorder uses (which change neither the sensors nor the motion).
+
+Divergence is judged per episode from its own state, because MuJoCo's warning counters live in each
+thread's data, not per episode: a non-finite state or command, a pitch rate beyond
+:data:`~auvmj.sim.physics.DIVERGED_PITCH_RATE` at the end of a control period (where the loop checks
+it), or time that does not advance by exactly one timestep per step (MuJoCo resets the data after a
+bad-acceleration warning). That episode stops with a :class:`~auvmj.errors.PhysicsError` naming its
+index, time and state (``BatchResult.errors``); the others go on.
+
+Memory: per episode, ``8 * (steps + 1)`` bytes for each recorded physics-rate field
+(``record``, default theta, q and delta; theta is always kept) plus 8 bytes per control step for the
+commands; one time vector per group. Groups are split into sub-batches of at most
+:data:`MAX_BATCH_BYTES` of recording, so the working memory is bounded whatever N; with
+``keep_signals=False`` only the metrics are kept, so a campaign of any length stays within that bound.
+
+A backend seam: a sub-batch's physics is ``_RolloutPhysics``: a state array (N, nstate) and a
+control chunk (N, substeps, nu) in, states (N, substeps, nstate) out. A GPU batch simulator (MuJoCo
+Warp) takes the same arrays; ``exogenous`` (see :func:`run_batch`) is where per-episode extra controls
+such as a disturbance motor's moment are written into the chunk before each call.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+from auvmj.errors import InputError, PhysicsError
+from auvmj.linear.metrics import signal_metrics
+from auvmj.sim.environment import check_mode, default_control_rate_hz, substeps
+from auvmj.sim.episode import MAX_PHYSICS_STEPS, Episode, EpisodeConfig, _model_for
+from auvmj.sim.physics import ACTUATOR, DIVERGED_PITCH_RATE, HINGE_JOINT, PITCH_JOINT, RECORD_FIELDS
+from auvmj.sim.task import PitchStep, reset_to_trim
+from controllers.bank import DiscreteControllerBank
+from controllers.discrete import DiscreteController
+
+FULL_PHYSICS = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
+CONTROL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
+# Recording of one sub-batch (N x steps x fields x 8 bytes) is kept within this; larger groups are
+# split into sub-batches run one after the other.
+MAX_BATCH_BYTES = 512 * 2**20
+RECORDABLE = ("theta", "q", "delta")
+# The task's reference switches at t >= step_time - REFERENCE_EPS (PitchStep.reference).
+REFERENCE_EPS = 1e-12
+
+# A hook that writes per-episode extra controls into a control chunk before each rollout call:
+# ``exogenous(indices, k, chunk)`` with the episodes' indices in the batch (N,), the control step k
+# and the chunk (N, substeps, nu), whose stern-plane column already holds the commands.
+Exogenous = Callable[[np.ndarray, int, np.ndarray], None]
+
+
+def default_threads() -> int:
+    """The cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+@dataclass
+class BatchResult:
+    """Per episode, in the order given: its :class:`Episode`, or None and its error in ``errors``."""
+
+    episodes: list[Episode | None]
+    errors: dict[int, PhysicsError] = field(default_factory=dict)
+    threads: int = 1
+
+    def __len__(self) -> int:
+        return len(self.episodes)
+
+    def episode(self, index: int) -> Episode:
+        """Episode ``index``; raises its :class:`PhysicsError` if it diverged."""
+        if index in self.errors:
+            raise self.errors[index]
+        return self.episodes[index]  # type: ignore[return-value]
+
+    def raise_for_errors(self) -> None:
+        """Raise a PhysicsError naming the first diverged episode (and how many others did)."""
+        if self.errors:
+            first = min(self.errors)
+            more = len(self.errors) - 1
+            tail = f" ({more} other episode{'s' if more > 1 else ''} diverged too)" if more else ""
+            raise PhysicsError(f"{self.errors[first]}{tail}")
+
+
+@dataclass
+class _Prepared:
+    """One episode resolved: its model, rate, controller and length."""
+
+    index: int
+    config: EpisodeConfig
+    model: object  # CalibratedModel
+    mj_model: mujoco.MjModel
+    timestep: float
+    rate: float
+    substeps: int
+    control_steps: int
+    controller: DiscreteController
+
+    def group_key(self) -> tuple:
+        m = self.mj_model
+        return (self.config.mode, mujoco.mj_stateSize(m, FULL_PHYSICS), m.nu, m.nv, self.timestep, self.substeps)
+
+
+def _compile(model) -> mujoco.MjModel:
+    try:
+        return mujoco.MjModel.from_xml_string(model.xml)
+    except ValueError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"the model for mode {model.mode!r} does not compile: {first}") from None
+
+
+def _check_config(i: int, config: EpisodeConfig) -> None:
+    from controllers import Controller
+
+    if not isinstance(config, EpisodeConfig):
+        raise InputError(f"episode {i}: expected an EpisodeConfig, got {type(config).__name__}")
+    if not isinstance(config.controller, Controller):
+        raise InputError(f"episode {i}: controller must be a Controller (controllers.make(id)), got "
+                         f"{config.controller!r}")
+    check_mode(config.mode)
+    try:
+        PitchStep(config.amplitude_rad, step_time_s=config.step_time_s, duration_s=config.duration_s)
+    except InputError as exc:
+        raise InputError(f"episode {i}: {exc}") from None
+
+
+def _prepare(configs: Sequence[EpisodeConfig], models) -> list[_Prepared]:
+    if len(configs) == 0:
+        raise InputError("a batch needs at least one episode, got 0")
+    if models is None or not isinstance(models, (list, tuple)):
+        models = [models] * len(configs)
+    elif len(models) != len(configs):
+        raise InputError(f"{len(configs)} episodes but {len(models)} models: give one model per episode, "
+                         "or one for all")
+    default_models: dict[str, object] = {}
+    compiled: dict[int, mujoco.MjModel] = {}
+    out = []
+    for i, (config, model) in enumerate(zip(configs, models)):
+        _check_config(i, config)
+        if model is None:
+            if config.mode not in default_models:
+                default_models[config.mode] = _model_for(config.mode)
+            model = default_models[config.mode]
+        elif model.mode != config.mode:
+            raise InputError(f"episode {i} is in {config.mode} mode but its model was built for {model.mode} mode")
+        if id(model) not in compiled:
+            compiled[id(model)] = _compile(model)
+        m = compiled[id(model)]
+        dt = float(m.opt.timestep)
+        rate = config.control_rate_hz or default_control_rate_hz(config.mode, dt)
+        n = substeps(rate, dt)
+        steps = config.duration_s / dt
+        if steps > MAX_PHYSICS_STEPS:
+            raise InputError(f"episode {i}: duration {config.duration_s:g} s is {steps:.3g} physics steps of {dt:g} s;"
+                             f" an episode is recorded up to {MAX_PHYSICS_STEPS:,}")
+        # dm_control's Environment ends the episode at the first control step with step_count >= limit.
+        control_steps = max(1, math.ceil(config.duration_s / (dt * n)))
+        dc = DiscreteController(config.controller, n * dt, limit=model.deflection_limit_rad,
+                                anti_windup=config.anti_windup)
+        out.append(_Prepared(i, config, model, m, dt, rate, n, control_steps, dc))
+    return out
+
+
+class _RolloutPhysics:
+    """The physics of one sub-batch: a state per episode, advanced one control chunk per call.
+
+    Every array handed to rollout is exactly shaped and contiguous (``skip_checks=True`` requires it
+    and saves the wrapper's checks on every call); the buffers are allocated once and rebuilt only
+    when episodes leave the batch (:meth:`select`)."""
+
+    def __init__(self, pool: mj_rollout.Rollout, models: list[mujoco.MjModel], threads: int, substeps: int):
+        m = models[0]
+        self.pool, self.threads, self.substeps = pool, max(1, threads), substeps
+        self.datas = [mujoco.MjData(m) for _ in range(self.threads)]
+        self.nstate = mujoco.mj_stateSize(m, FULL_PHYSICS)
+        self.initial = np.empty((len(models), self.nstate))
+        data = mujoco.MjData(m)
+        for e, me in enumerate(models):  # the loop's reset
+            reset_to_trim(me, data)
+            mujoco.mj_getState(me, data, self.initial[e], FULL_PHYSICS)
+        self._allocate(models, self.initial.copy())
+
+    def _allocate(self, models: list[mujoco.MjModel], state0: np.ndarray) -> None:
+        n, m = len(models), models[0]
+        self.models = models
+        self.state0 = np.ascontiguousarray(state0)
+        self.previous = np.empty_like(self.state0)  # the state0 of the last call (double-buffered)
+        self.state = np.empty((n, self.substeps, self.nstate))
+        self.sensordata = np.empty((n, self.substeps, m.nsensordata))
+        self.control = np.zeros((n, self.substeps, m.nu))
+        self.chunk_size = max(1, math.ceil(n / self.threads))  # one chunk per thread: least hand-over
+
+    def select(self, keep: np.ndarray) -> None:
+        """Keep only the episodes where the boolean array ``keep`` is true."""
+        self._allocate([m for m, k in zip(self.models, keep) if k], self.state0[keep])
+
+    def step(self) -> None:
+        """Advance every episode ``substeps`` steps under ``control``; ``state`` gets the states after each."""
+        self.pool.rollout(self.models, self.datas, self.state0, self.control, control_spec=CONTROL_SPEC,
+                          skip_checks=True, nstep=self.substeps, state=self.state, sensordata=self.sensordata,
+                          chunk_size=self.chunk_size)
+        np.copyto(self.previous, self.state[:, -1, :])
+        self.state0, self.previous = self.previous, self.state0
+
+
+def _state_index(m: mujoco.MjModel) -> dict[str, int]:
+    """Where time, theta, q and delta sit in a full-physics state vector."""
+    def joint(name: str) -> int:
+        return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+
+    qpos0, qvel0 = 1, 1 + m.nq  # mjSTATE_FULLPHYSICS: time, qpos, qvel, act, ...
+    return {
+        "t": 0,
+        "theta": qpos0 + int(m.jnt_qposadr[joint(PITCH_JOINT)]),
+        "q": qvel0 + int(m.jnt_dofadr[joint(PITCH_JOINT)]),
+        "delta": qpos0 + int(m.jnt_qposadr[joint(HINGE_JOINT)]),
+    }
+
+
+def _describe(state: np.ndarray, idx: dict[str, int], u: float) -> str:
+    return (f"theta = {state[idx['theta']]:.6g} rad, q = {state[idx['q']]:.6g} rad/s, "
+            f"delta = {state[idx['delta']]:.6g} rad, delta_cmd = {u:.6g} rad")
+
+
+def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, ...], keep_signals: bool,
+                   exogenous: Exogenous | None, tick: Callable[[int], None]) -> tuple[dict, dict]:
+    """Run episodes of one group together; return ({index: Episode}, {index: PhysicsError}).
+
+    Episodes that end (their duration) or diverge leave the batch at once, so the rest step alone."""
+    n_ep, n, dt = len(eps), eps[0].substeps, eps[0].timestep
+    physics = _RolloutPhysics(pool, [e.mj_model for e in eps], threads, n)
+    idx = _state_index(eps[0].mj_model)
+    act = mujoco.mj_name2id(eps[0].mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, ACTUATOR)
+    lengths = np.array([e.control_steps for e in eps])
+    k_max = int(lengths.max())
+    # The time every episode's state must show: MuJoCo adds the timestep to data.time at each step.
+    times = np.add.accumulate(np.concatenate([[0.0], np.full(k_max * n, dt)]))
+    bank = DiscreteControllerBank([e.controller for e in eps])
+    signals = {name: np.zeros((n_ep, k_max * n + 1)) for name in record}
+    for name in record:
+        signals[name][:, 0] = physics.initial[:, idx[name]]
+    commands = np.zeros((n_ep, k_max))
+    saturated = np.zeros(n_ep, dtype=bool)
+    errors: dict[int, PhysicsError] = {}
+    # Per live row (the episodes still in the batch, in order): position in eps, batch index, inputs.
+    live = np.arange(n_ep)
+    indices = np.array([e.index for e in eps])
+    amplitude = np.array([e.config.amplitude_rad for e in eps])
+    switch_at = np.array([e.config.step_time_s - REFERENCE_EPS for e in eps])
+    cols = {name: idx[name] for name in record}
+    i_theta, i_q = idx["theta"], idx["q"]
+    for k in range(k_max):
+        state0 = physics.state0
+        t = times[k * n]
+        reference = np.where(t >= switch_at, amplitude, 0.0)
+        u = bank.step(reference, state0[:, i_theta], state0[:, i_q])
+        saturated[live] |= bank.saturated
+        commands[live, k] = u
+        physics.control[:, :, act] = u[:, None]
+        if exogenous is not None:
+            exogenous(indices, k, physics.control)
+        physics.step()
+        chunk = physics.state
+        span = slice(k * n + 1, (k + 1) * n + 1)
+        for name, col in cols.items():
+            signals[name][live, span] = chunk[:, :, col]
+        ok = (chunk[:, :, 0] == times[span]).all(axis=1) & np.isfinite(chunk).all(axis=(1, 2))
+        ok &= np.abs(physics.state0[:, i_q]) <= DIVERGED_PITCH_RATE
+        ok &= np.isfinite(u)
+        for row in np.flatnonzero(~ok):
+            e = live[row]
+            errors[int(eps[e].index)] = _divergence(eps[e], chunk[row], times[k * n: (k + 1) * n + 1],
+                                                    physics.previous[row], idx, float(u[row]))
+        keep = ok & (lengths[live] > k + 1)
+        if not keep.all():
+            if not keep.any():
+                tick(k_max - k)
+                break
+            live, indices, amplitude, switch_at = live[keep], indices[keep], amplitude[keep], switch_at[keep]
+            physics.select(keep)
+            bank.select(keep)
+        tick(1)
+    episodes = {}
+    for e, ep in enumerate(eps):
+        if ep.index in errors:
+            continue
+        steps = ep.control_steps * n
+        sig = {"t": times[: steps + 1].copy()}
+        for name in RECORD_FIELDS[1:]:
+            if name == "delta_cmd":
+                sig[name] = np.append(np.repeat(commands[e, : ep.control_steps], n), commands[e, ep.control_steps - 1])
+            elif name in signals:
+                sig[name] = signals[name][e, : steps + 1].copy()
+        c = ep.config
+        metrics = signal_metrics(sig["t"], sig["theta"], amplitude=c.amplitude_rad, u=sig["delta_cmd"],
+                                 t_step=c.step_time_s)
+        episodes[ep.index] = Episode(config=c, control_rate_hz=ep.rate, physics_timestep_s=dt,
+                                     signals=sig if keep_signals else {}, metrics=metrics,
+                                     saturated=bool(saturated[e]))
+    return episodes, errors
+
+
+def _divergence(ep: _Prepared, chunk: np.ndarray, times: np.ndarray, start: np.ndarray, idx,
+                u: float) -> PhysicsError:
+    """The error of one diverged episode: the first bad step of the period, its time and state."""
+    who = f"episode {ep.index} ({ep.config.controller.id}, {ep.config.mode} mode)"
+    if not math.isfinite(u):
+        return PhysicsError(f"{who} diverged at t = {times[0]:.4f} s: the stern-plane command is {u}; "
+                            + _describe(start, idx, u))
+    for s in range(chunk.shape[0]):
+        row = chunk[s]
+        if row[0] != times[s + 1]:
+            before = _describe(chunk[s - 1] if s else start, idx, u)
+            return PhysicsError(
+                f"{who} diverged at t = {times[s + 1]:.4f} s: MuJoCo reset its state after a warning (time "
+                f"{row[0]:.4g} s instead of {times[s + 1]:.4f} s); before that: {before}")
+        if not np.isfinite(row).all():
+            return PhysicsError(f"{who} diverged at t = {times[s + 1]:.4f} s: the state is not finite; "
+                                + _describe(row, idx, u))
+    return PhysicsError(f"{who} diverged at t = {times[-1]:.4f} s: pitch rate beyond {DIVERGED_PITCH_RATE:g} rad/s; "
+                        + _describe(chunk[-1], idx, u))
+
+
+def run_batch(
+    configs: Sequence[EpisodeConfig],
+    *,
+    models=None,
+    threads: int | None = None,
+    record: Sequence[str] = RECORDABLE,
+    keep_signals: bool = True,
+    exogenous: Exogenous | None = None,
+    progress: Callable[[float], None] | None = None,
+    max_batch_bytes: int = MAX_BATCH_BYTES,
+) -> BatchResult:
+    """Run the episodes ``configs`` together (see the module docstring).
+
+    ``models``: None (each mode's calibrated model, built once), one ``CalibratedModel`` for all, or
+    one per episode (None entries take the default). ``threads``: rollout's thread pool (default
+    :func:`default_threads`). ``record``: physics-rate fields kept besides t and delta_cmd
+    (``theta`` always). ``exogenous``: see :data:`Exogenous`. ``progress(fraction)`` is called as
+    control periods complete. Bad input raises :class:`InputError` before anything runs.
+    """
+    threads = default_threads() if threads is None else threads
+    if not (isinstance(threads, int) and threads >= 1):
+        raise InputError(f"threads must be a positive whole number, got {threads!r}")
+    record = tuple(dict.fromkeys(("theta", *record)))
+    unknown = [name for name in record if name not in RECORDABLE]
+    if unknown:
+        raise InputError(f"cannot record {unknown[0]!r}; the fields are {', '.join(RECORDABLE)}")
+    prepared = _prepare(configs, models)
+    groups: dict[tuple, list[_Prepared]] = {}
+    for p in prepared:
+        groups.setdefault(p.group_key(), []).append(p)
+    plan = []
+    for eps in groups.values():
+        steps = max(e.control_steps for e in eps) * eps[0].substeps + 1
+        per_episode = 8 * steps * len(record) + 8 * steps // eps[0].substeps
+        size = max(1, max_batch_bytes // per_episode)
+        plan += [eps[i:i + size] for i in range(0, len(eps), size)]
+    total = sum(max(e.control_steps for e in sub) for sub in plan)
+    done = 0
+    every = max(1, total // 200)
+
+    def tick(count: int) -> None:
+        nonlocal done
+        done += count
+        if progress is not None and (done % every == 0 or done == total):
+            progress(done / total)
+
+    episodes: dict[int, Episode] = {}
+    errors: dict[int, PhysicsError] = {}
+    with mj_rollout.Rollout(nthread=threads if threads > 1 else 0) as pool:
+        for sub in plan:
+            got, failed = _run_sub_batch(pool, sub, threads, record, keep_signals, exogenous, tick)
+            episodes.update(got)
+            errors.update(failed)
+    return BatchResult(episodes=[episodes.get(i) for i in range(len(prepared))], errors=errors, threads=threads)

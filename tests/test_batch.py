@@ -1,0 +1,233 @@
+"""The batched engine against its references: the per-sample controller and the dm_control loop.
+
+References: :class:`controllers.discrete.DiscreteController` (the bank must equal it sample by
+sample), :class:`auvmj.sim.episode.EpisodeRunner` (the dm_control loop; the batch must give its pitch
+trajectory within 1e-9 rad and its metrics within 1e-6 relative, issue 8), and plain ``mj_step`` for
+the open-loop seam.
+"""
+
+import dataclasses
+import math
+import re
+import warnings
+
+import mujoco
+import numpy as np
+import pytest
+
+from auvmj.errors import InputError, PhysicsError
+from auvmj.runlog_read import read_run_log
+from auvmj.sim.batch import run_batch
+from auvmj.sim.episode import EpisodeConfig, SaturationWarning, run_episode, write_episode_log
+from controllers import CONTROLLER_IDS, make
+from controllers.bank import DiscreteControllerBank
+from controllers.discrete import DiscreteController
+
+ONE_DEG = math.radians(1.0)
+THREE_DEG = math.radians(3.0)  # beyond the largest holdable pitch (2.87 deg): saturates, end stop active
+TRAJECTORY_TOL = 1e-9  # rad (issue 8)
+METRIC_REL_TOL = 1e-6
+
+
+def test_bank_equals_the_per_sample_controller_for_all_five_saturated_or_not():
+    rng = np.random.default_rng(1)
+    dcs = []
+    for cid in CONTROLLER_IDS:
+        dcs += [DiscreteController(make(cid), 1e-3, limit=0.436),  # rarely saturated
+                DiscreteController(make(cid), 1e-2, limit=0.02),  # mostly saturated, anti-windup
+                DiscreteController(make(cid), 1e-2, limit=0.02, anti_windup=False),
+                DiscreteController(make(cid), 1e-3)]  # no limit
+    bank = DiscreteControllerBank(dcs)
+    saturated = held = 0
+    for k in range(2000):
+        r = np.full(len(dcs), 0.03 if k > 10 else 0.0)
+        theta, q = rng.normal(0.0, 0.02, len(dcs)), rng.normal(0.0, 0.2, len(dcs))
+        before = [dc.state for dc in dcs]
+        expected = [dc.step(r[i], theta[i], q[i]) for i, dc in enumerate(dcs)]
+        got = bank.step(r, theta, q)
+        assert got.tolist() == expected  # bit for bit
+        assert bank.saturated.tolist() == [dc.saturated for dc in dcs]
+        held += sum(b == dc.state and dc.saturated for b, dc in zip(before, dcs))
+        saturated += int(bank.saturated.sum())
+    for e, dc in enumerate(dcs):
+        assert bank.state[: len(dc.state), e].tolist() == list(dc.state)
+        assert not bank.state[len(dc.state):, e].any()  # padding stays zero
+    assert saturated > 10_000 and held > 1_000  # both saturation and the anti-windup hold were exercised
+
+
+def _loop_configs():
+    """All five controllers, both modes, a 1 deg step at t = 0 and a saturating 3 deg step at 0.5 s."""
+    configs = []
+    for mode in ("ideal", "realistic"):
+        for cid in CONTROLLER_IDS:
+            configs.append(EpisodeConfig(make(cid), ONE_DEG, duration_s=8.0, mode=mode))
+            configs.append(EpisodeConfig(make(cid), THREE_DEG, duration_s=10.0, step_time_s=0.5, mode=mode))
+    return configs
+
+
+@pytest.fixture(scope="module")
+def loop_and_batch(ideal, realistic):
+    models = {"ideal": ideal, "realistic": realistic}
+    configs = _loop_configs()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SaturationWarning)
+        loop = [run_episode(c, model=models[c.mode]) for c in configs]
+    batch = run_batch(configs, models=[models[c.mode] for c in configs], threads=2)
+    return configs, loop, batch
+
+
+def _assert_metrics_close(a, b):
+    for key, expected in b.metrics.to_dict().items():
+        got = getattr(a.metrics, key)
+        if isinstance(expected, float) and expected != 0.0 and math.isfinite(expected):
+            assert got == pytest.approx(expected, rel=METRIC_REL_TOL, abs=0.0), key
+        else:
+            assert got == expected, key
+
+
+@pytest.mark.parametrize("i", range(20))
+def test_batch_reproduces_the_dm_control_loop(loop_and_batch, i):
+    configs, loop, batch = loop_and_batch
+    a, b = batch.episode(i), loop[i]
+    assert a.control_rate_hz == b.control_rate_hz and a.saturated == b.saturated
+    for name in ("t", "delta_cmd"):
+        assert np.array_equal(a.signals[name], b.signals[name]), name
+    for name in ("theta", "q", "delta"):
+        assert a.signals[name].shape == b.signals[name].shape
+        assert np.max(np.abs(a.signals[name] - b.signals[name])) <= TRAJECTORY_TOL, name
+    _assert_metrics_close(a, b)
+
+
+def test_what_rollout_does_not_carry_is_only_the_warm_start_at_the_end_stop(loop_and_batch):
+    """Measured: bit-identical wherever no constraint acts; where the realistic plane sits on its end
+    stop (3 deg steps), the warm start rollout does not carry leaves rounding-level differences."""
+    configs, loop, batch = loop_and_batch
+    worst = {}
+    for c, b, a in zip(configs, loop, batch.episodes):
+        end_stop = bool(np.max(np.abs(b.signals["delta"])) > math.radians(25.0))  # past the hinge's range
+        worst.setdefault((c.mode, end_stop), []).append(np.max(np.abs(a.signals["theta"] - b.signals["theta"])))
+    assert max(worst[("ideal", False)]) == 0.0
+    assert max(worst[("realistic", False)]) == 0.0
+    assert 0.0 < max(worst[("realistic", True)]) < 1e-14
+
+
+def test_logs_from_batch_signals_equal_the_loops_logs(tmp_path, realistic):
+    config = EpisodeConfig(make("i_1st"), ONE_DEG, duration_s=3.0, step_time_s=0.25, mode="realistic")
+    loop = run_episode(config, model=realistic, log_path=tmp_path / "loop.mcap")
+    batched = run_batch([config], models=realistic).episode(0)
+    written = write_episode_log(batched, tmp_path / "batch.mcap", model=realistic)
+    a, b = read_run_log(written), read_run_log(loop.log_path)
+    assert a.status == b.status == "complete"
+    assert np.array_equal(a.time_ns, b.time_ns)
+    for name in ("theta", "theta_ref", "q", "delta_cmd", "delta", "error"):
+        assert np.max(np.abs(a.signal(name) - b.signal(name))) <= 1e-9, name
+    assert a.metadata == b.metadata
+    assert a.metrics == pytest.approx(b.metrics, rel=1e-9)
+
+
+def test_mixed_batch_equals_each_episode_alone(ideal, realistic):
+    """Mixed controllers, gains, rates, durations, step times and modes in one batch; one thread or two;
+    split into sub-batches by a small memory bound: each result equals that episode run alone."""
+    configs = [
+        EpisodeConfig(make("pd_i", K_d=0.5), ONE_DEG, duration_s=2.0, mode="ideal"),
+        EpisodeConfig(make("i_2nd"), -ONE_DEG, duration_s=1.5, step_time_s=0.3, mode="realistic"),
+        EpisodeConfig(make("pd"), 2 * ONE_DEG, duration_s=2.5, mode="ideal", control_rate_hz=50.0),
+        EpisodeConfig(make("i_pd"), ONE_DEG, duration_s=1.0, mode="realistic", anti_windup=False),
+        EpisodeConfig(make("i_1st"), THREE_DEG, duration_s=2.0, mode="ideal"),
+    ]
+    models = [ideal if c.mode == "ideal" else realistic for c in configs]
+    together = run_batch(configs, models=models, threads=2)
+    split = run_batch(configs, models=models, threads=1, max_batch_bytes=1)  # one episode per sub-batch
+    for i, c in enumerate(configs):
+        alone = run_batch([c], models=models[i], threads=1).episode(0)
+        for other in (together.episode(i), split.episode(i)):
+            for name, v in alone.signals.items():
+                assert np.array_equal(other.signals[name], v), (i, name)
+            assert other.metrics == alone.metrics
+        assert alone.signals["t"][-1] == pytest.approx(c.duration_s, abs=1e-9)
+
+
+def test_a_diverging_episode_stops_alone_with_its_index_time_and_state(ideal):
+    # Negative pitch damping: the hull runs away; its pitch rate passes 100 rad/s near t = 0.12 s.
+    unstable = dataclasses.replace(ideal, xml=re.sub(r'damping="[0-9.e+-]+"', 'damping="-50"', ideal.xml, count=1))
+    good = EpisodeConfig(make("pd_i"), ONE_DEG, duration_s=2.0)
+    result = run_batch([good, good, good], models=[ideal, unstable, ideal])
+    assert set(result.errors) == {1} and result.episodes[1] is None
+    message = str(result.errors[1])
+    assert re.search(r"episode 1 \(pd_i, ideal mode\) diverged at t = 0\.1\d+ s: pitch rate beyond 100", message)
+    assert "theta = " in message and "q = " in message
+    with pytest.raises(PhysicsError, match="loop|diverged"):
+        run_episode(good, model=unstable)  # the loop stops at the same point
+    alone = run_episode(good, model=ideal)
+    for i in (0, 2):
+        assert np.array_equal(result.episode(i).signals["theta"], alone.signals["theta"])
+    with pytest.raises(PhysicsError, match="episode 1"):
+        result.raise_for_errors()
+
+
+def test_a_reset_by_mujoco_is_seen_as_divergence(ideal):
+    # The ideal file's stiff plane follower is unstable above about 4.3 ms: MuJoCo resets the data.
+    coarse = dataclasses.replace(ideal, xml=ideal.xml.replace('timestep="0.001"', 'timestep="0.005"'))
+    config = EpisodeConfig(make("pd_i"), ONE_DEG, duration_s=2.0, control_rate_hz=200.0)
+    result = run_batch([config], models=coarse)
+    assert "MuJoCo reset its state" in str(result.errors[0])
+
+
+def test_the_control_chunk_seam_gives_the_open_loop_trajectory_of_mj_step(realistic):
+    """The exogenous hook writes into the control chunk before each call; overriding the stern-plane
+    command with a fixed sequence must give exactly what mj_step gives for that sequence."""
+    config = EpisodeConfig(make("pd"), ONE_DEG, duration_s=0.5, mode="realistic")
+    sequence = 0.3 * np.sin(np.arange(50) / 5.0)
+
+    def override(indices, k, chunk):
+        assert indices.tolist() == [0] and chunk.shape == (1, 10, 1)
+        chunk[:, :, 0] = sequence[k]
+
+    got = run_batch([config], models=realistic, exogenous=override).episode(0)
+    m = mujoco.MjModel.from_xml_string(realistic.xml)
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    theta = [d.qpos[0]]
+    for k in range(50):
+        d.ctrl[0] = sequence[k]
+        for _ in range(10):
+            mujoco.mj_step(m, d)
+            theta.append(d.qpos[0])
+    assert np.array_equal(got.signals["theta"], np.array(theta))
+
+
+def test_record_and_keep_signals_bound_what_is_kept(ideal):
+    config = EpisodeConfig(make("i_1st"), ONE_DEG, duration_s=1.0)
+    full = run_batch([config], models=ideal).episode(0)
+    lean = run_batch([config], models=ideal, record=()).episode(0)
+    none = run_batch([config], models=ideal, keep_signals=False).episode(0)
+    assert set(lean.signals) == {"t", "theta", "delta_cmd"} and none.signals == {}
+    assert lean.metrics == full.metrics == none.metrics
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda: run_batch([]), "at least one episode, got 0"),
+        (lambda: run_batch([EpisodeConfig(make("pd"), ONE_DEG)] * 2, models=[None] * 3), "2 episodes but 3 models"),
+        (lambda: run_batch([EpisodeConfig("pd", ONE_DEG)]), "episode 0: controller must be a Controller"),
+        (lambda: run_batch([EpisodeConfig(make("pd"), ONE_DEG, mode="fast")]), "mode must be one of"),
+        (lambda: run_batch([EpisodeConfig(make("pd"), 0.0)]), "episode 0: amplitude_rad must be non-zero"),
+        (lambda: run_batch([EpisodeConfig(make("pd"), ONE_DEG)], threads=0), "threads must be a positive"),
+        (lambda: run_batch([EpisodeConfig(make("pd"), ONE_DEG)], record=("x",)), "cannot record 'x'"),
+    ],
+)
+def test_bad_input_is_one_clear_line(call, message):
+    with pytest.raises(InputError, match=re.escape(message)):
+        call()
+
+
+def test_a_model_that_fails_to_compile_is_an_input_error(ideal):
+    broken = dataclasses.replace(ideal, xml=ideal.xml.replace("<worldbody>", "<worldbody><bogus/>"))
+    with pytest.raises(InputError, match="does not compile"):
+        run_batch([EpisodeConfig(make("pd"), ONE_DEG)], models=broken)
+
+
+def test_a_model_of_the_other_mode_is_refused(realistic):
+    with pytest.raises(InputError, match="episode 0 is in ideal mode but its model was built for realistic"):
+        run_batch([EpisodeConfig(make("pd"), ONE_DEG)], models=realistic)
