@@ -114,20 +114,19 @@ class CalibrationParams:
     pitch_damping_nms_per_rad: float  # D = a1 J
     restoring_nm_per_rad: float  # m g BG = a0 J
     moment_gain_nm_per_rad: float  # M_delta = b J
-    # The fixed tendon that carries the stern-plane moment, and what cancels its self terms.
-    drive_pitch_coef: float
+    # The fixed tendon L = c theta + delta that carries the stern-plane moment (no stiffness of its own).
+    drive_pitch_coef: float  # c = M_delta / actuator_gain
     drive_hinge_coef: float
-    drive_stiffness: float  # realistic: N m/rad on the tendon length; ideal: 0
-    pitch_stiffness: float  # N m/rad joint stiffness; realistic: -drive_stiffness * coef^2
+    # The hinge: a stiff spring-damper that follows the actuator's force (both modes).
     hinge_stiffness: float  # N m/rad
     hinge_damping: float  # N m s/rad
     hinge_armature_kg_m2: float
-    # The stern_plane actuator. Ideal: general, force = actuator_gain * ctrl on the tendon.
-    # Realistic: pid servo on the hinge, kp (N m/rad), kv (N m s/rad), slewmax (rad/s).
+    # The stern_plane actuator: a force of actuator_gain (N m per rad of deflection) times its output on
+    # the tendon. Ideal: general, the output is the command. Realistic: dcmotor, the output is the command
+    # rate-limited (servo_rate_limit_rad_s) and then lagged (servo_time_constant_s); 0 in ideal mode.
     actuator_gain: float
-    servo_kp: float
-    servo_kv: float
-    servo_slewmax: float
+    servo_time_constant_s: float
+    servo_rate_limit_rad_s: float
     deflection_limit_rad: float
 
 
@@ -262,38 +261,8 @@ def solve_parameters(
 
     servo = vehicle.servo
     hinge_armature = servo.reflected_inertia_kg_m2
-    if mode == "ideal":
-        stiffness, damping = _follower_gains(hinge_armature, timestep)
-        drive = dict(
-            drive_pitch_coef=moment_gain / stiffness,
-            drive_hinge_coef=1.0,
-            drive_stiffness=0.0,
-            pitch_stiffness=0.0,
-            hinge_stiffness=stiffness,
-            hinge_damping=damping,
-            actuator_gain=stiffness,
-            servo_kp=0.0,
-            servo_kv=0.0,
-            servo_slewmax=0.0,
-        )
-    else:
-        # Tendon length L = theta + s delta with stiffness k = |M_delta|, s = -sign(M_delta): the pitch
-        # feels -k s delta = M_delta delta; the self terms -k theta, -k delta are cancelled by joint stiffness.
-        k = abs(moment_gain)
-        kp = k / servo.coupling_deflection_error
-        tau = servo.time_constant_s
-        drive = dict(
-            drive_pitch_coef=1.0,
-            drive_hinge_coef=-math.copysign(1.0, moment_gain),
-            drive_stiffness=k,
-            pitch_stiffness=-k,
-            hinge_stiffness=-k,
-            hinge_damping=0.0,
-            actuator_gain=0.0,
-            servo_kp=kp,
-            servo_kv=kp * tau + hinge_armature / tau,  # slow pole exactly at -1/tau
-            servo_slewmax=servo.rate_limit_rad_s,
-        )
+    stiffness, damping = _follower_gains(hinge_armature, timestep)
+    realistic = mode == "realistic"
     return CalibrationParams(
         mode=mode,
         timestep=float(timestep),
@@ -308,8 +277,14 @@ def solve_parameters(
         restoring_nm_per_rad=total * vehicle.gravity_m_s2 * bg,
         moment_gain_nm_per_rad=moment_gain,
         hinge_armature_kg_m2=hinge_armature,
+        drive_pitch_coef=moment_gain / stiffness,
+        drive_hinge_coef=1.0,
+        hinge_stiffness=stiffness,
+        hinge_damping=damping,
+        actuator_gain=stiffness,
+        servo_time_constant_s=servo.time_constant_s if realistic else 0.0,
+        servo_rate_limit_rad_s=servo.rate_limit_rad_s if realistic else 0.0,
         deflection_limit_rad=servo.deflection_limit_rad,
-        **drive,
     )
 
 
@@ -358,31 +333,28 @@ def render_mjcf(params: CalibrationParams, plant: PitchPlant, vehicle: VehicleDe
     limit = _f(p.deflection_limit_rad)
     limit_ref = f"{_f(LIMIT_TIME_CONSTANT_STEPS * p.timestep)} 1"
     c = p.coefficients
-    if p.mode == "ideal":
-        tendon = f"""    <!-- Carries the stern-plane moment: force F on length L = c_theta theta + delta gives the hull
-         c_theta F = M_delta u and the hinge F, which its spring turns into delta = u. -->
+    tendon = f"""    <!-- Carries the stern-plane moment: the actuator's force F on length L = c theta + delta gives the
+         hull c F = M_delta x (x: the actuator's output, rad) and the hinge F, which its spring turns
+         into delta = x. The tendon has no stiffness, so nothing depends on the pitch angle itself. -->
     <fixed name="{TENDON_DRIVE}">
       <joint joint="{PITCH_JOINT}" coef="{_f(p.drive_pitch_coef)}"/>
       <joint joint="{HINGE_JOINT}" coef="{_f(p.drive_hinge_coef)}"/>
     </fixed>"""
+    if p.mode == "ideal":
         actuator = f"""    <!-- Ideal: no lag, no rate limit; ctrlrange is the deflection limit.
          Force on the tendon (N m per unit length) = gain * ctrl. -->
     <general name="{ACTUATOR}" tendon="{TENDON_DRIVE}" gainprm="{_f(p.actuator_gain)}" biastype="none"
              ctrllimited="true" ctrlrange="-{limit} {limit}"/>"""
         key_act = ""
     else:
-        tendon = f"""    <!-- Carries the stern-plane moment: a spring k (N m/rad) on L = theta + s delta,
-         s = {_f(p.drive_hinge_coef)}, gives the hull -k s delta = M_delta delta; its self terms
-         are cancelled by the joints' negative stiffness. -->
-    <fixed name="{TENDON_DRIVE}" stiffness="{_f(p.drive_stiffness)}" springlength="0">
-      <joint joint="{PITCH_JOINT}" coef="{_f(p.drive_pitch_coef)}"/>
-      <joint joint="{HINGE_JOINT}" coef="{_f(p.drive_hinge_coef)}"/>
-    </fixed>"""
-        actuator = f"""    <!-- Realistic servo: kp (N m/rad), kv (N m s/rad): a {_f(v.servo.time_constant_s)} s lag;
-         slewmax is the rate limit (rad/s); ctrlrange and the hinge range are the deflection limit. -->
-    <pid name="{ACTUATOR}" joint="{HINGE_JOINT}" input="pos" kp="{_f(p.servo_kp)}" kv="{_f(p.servo_kv)}"
-         slewmax="{_f(p.servo_slewmax)}" ctrllimited="true" ctrlrange="-{limit} {limit}"/>"""
-        key_act = ' act="0"'
+        actuator = f"""    <!-- Realistic servo: the command (ctrlrange: the deflection limit) is rate-limited to slewmax
+         {_f(p.servo_rate_limit_rad_s)} rad/s (controller[3]) and then lagged by {_f(p.servo_time_constant_s)} s
+         (inductance timeconst, an exact first-order lag of the current; back-EMF is compensated, so the output
+         does not depend on the motion). Output x = current (rad of deflection); force on the tendon = gear * x. -->
+    <dcmotor name="{ACTUATOR}" tendon="{TENDON_DRIVE}" gear="{_f(p.actuator_gain)}" input="ff" motorconst="1 1"
+             resistance="1" inductance="0 {_f(p.servo_time_constant_s)}"
+             controller="0 0 0 {_f(p.servo_rate_limit_rad_s)} 0 0" ctrllimited="true" ctrlrange="-{limit} {limit}"/>"""
+        key_act = ' act="0 0"'
     hull_size = _v(v.hull_semi_axes_m)
     plane_size = _v(v.stern_plane_half_size_m)
     return f"""<!-- Generated by `auvmj calibrate` (auvmj.calibration); regenerate rather than edit.
@@ -414,7 +386,7 @@ def render_mjcf(params: CalibrationParams, plant: PitchPlant, vehicle: VehicleDe
     <body name="{BODY_HULL}">
       <!-- Pitch, positive nose up. armature: added inertia (kg m^2); damping: N m s/rad. -->
       <joint name="{PITCH_JOINT}" type="hinge" axis="0 -1 0" armature="{_f(p.pitch_armature_kg_m2)}"
-             damping="{_f(p.pitch_damping_nms_per_rad)}" stiffness="{_f(p.pitch_stiffness)}"/>
+             damping="{_f(p.pitch_damping_nms_per_rad)}" stiffness="0"/>
       <!-- Mass (kg) and inertia about the centre of gravity (kg m^2), which sits BG = {_f(p.bg_m)} m below. -->
       <inertial pos="{_v(p.cg_pos_m)}" mass="{_f(p.mass_kg)}" diaginertia="{_v(p.inertia_cg_kg_m2)}"/>
       <geom name="hull_shell" class="visual" type="ellipsoid" size="{hull_size}" material="hull_paint"/>

@@ -4,8 +4,8 @@
 ``mujoco.mjd_transitionFD``, converts the pitch rows to continuous time (the matrix logarithm, which
 inverts a zero-order hold exactly) and returns the coefficients of ``b / (s^2 + a1 s + a0)``: the
 hull's pitch per unit of the deflection its moment follows. In ``ideal`` mode that is the
-stern-plane command itself; in ``realistic`` mode it is the stern-plane hinge angle, behind the
-servo. :func:`frequency_response` gives the command-to-pitch response of the whole discrete-time
+stern-plane command itself; in ``realistic`` mode it is the servo's output (its lagged current, in
+rad of deflection), behind the rate limit and the lag. :func:`frequency_response` gives the command-to-pitch response of the whole discrete-time
 linearisation (servo, hinge and all) at ``z = exp(j w dt)``: what a controller running at the
 physics rate sees.
 """
@@ -110,6 +110,14 @@ def _dof(model: mujoco.MjModel, joint: str) -> int:
     return int(model.jnt_dofadr[joint_id])
 
 
+def _servo_output(model: mujoco.MjModel) -> int:
+    """Index in ``act`` of the servo's output (the last activation of the stern-plane actuator)."""
+    actuator = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, ACTUATOR)
+    if actuator < 0 or model.actuator_actnum[actuator] < 1:
+        raise InputError(f"the model has no actuator '{ACTUATOR}' with activation dynamics (a realistic servo)")
+    return int(model.actuator_actadr[actuator] + model.actuator_actnum[actuator] - 1)
+
+
 def linearize(model: mujoco.MjModel, eps: float = FD_EPS) -> tuple[np.ndarray, np.ndarray]:
     """Discrete-time (A, B) of one physics step about the ``trim`` keyframe; state (dq, qvel, act)."""
     key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, TRIM_KEYFRAME)
@@ -137,9 +145,14 @@ def identify(model: mujoco.MjModel, linearization: tuple[np.ndarray, np.ndarray]
         deflection = b[rows, actuator]
         others = np.delete(a[rows], rows, axis=1)
     elif mode == "realistic":
-        hinge = _dof(model, HINGE_JOINT)
-        deflection = a[rows, hinge]
-        others = np.hstack([np.delete(a[rows], rows + [hinge], axis=1), b[rows]])
+        output = 2 * nv + _servo_output(model)
+        # The dcmotor integrates its current before using it (as actearly does): the hull's moment in a
+        # step follows the output at the step's end, output+ = a_oo output + b_o u, so per unit of it:
+        deflection = a[rows, output] / a[output, output]
+        # What reaches the pitch other than through that output (the command does only through it).
+        through = np.outer(deflection, np.append(a[output], b[output]))
+        rest = np.hstack([a[rows], b[rows]]) - through
+        others = np.delete(rest, rows + [output], axis=1)
     else:
         raise InputError(f"unknown mode '{mode}' in the model (expected 'ideal' or 'realistic')")
     coefficients = continuous_pitch_coefficients(a[np.ix_(rows, rows)], deflection, model.opt.timestep)
@@ -196,3 +209,35 @@ def compare_with_plant(model: mujoco.MjModel, plant: PitchPlant, omega: np.ndarr
         max_magnitude_error=magnitude_error,
         max_phase_error_deg=phase_error,
     )
+
+
+SERVO_STEPS_RAD = (0.01, 0.1, 0.2, 0.4363)  # the model card's servo table (0.4363 rad: a full 25 deg step)
+RISE_FRACTION = 1.0 - np.exp(-1.0)  # 63.2 %: one time constant of a first-order lag
+
+
+def rise_time_s(model: mujoco.MjModel, amplitude_rad: float, fraction: float = RISE_FRACTION,
+                max_time_s: float = 2.0) -> float:
+    """Time (s) for the stern-plane hinge angle to reach ``fraction`` of a command step from trim.
+
+    Simulates the model from its ``trim`` keyframe with the command stepped to ``amplitude_rad`` at
+    t = 0, and interpolates linearly between physics steps. The hull moves as it will; nothing of its
+    motion reaches the plane.
+    """
+    key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, TRIM_KEYFRAME)
+    if key < 0:
+        raise InputError(f"the model has no keyframe named '{TRIM_KEYFRAME}'")
+    hinge = int(model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, HINGE_JOINT)])
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, key)
+    actuator = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, ACTUATOR)
+    data.ctrl[actuator] = amplitude_rad
+    target = fraction * amplitude_rad
+    before = (data.time, float(data.qpos[hinge]))
+    while data.time < max_time_s:
+        mujoco.mj_step(model, data)
+        now = (data.time, float(data.qpos[hinge]))
+        if abs(now[1]) >= abs(target):
+            (t0, y0), (t1, y1) = before, now
+            return t0 + (t1 - t0) * (target - y0) / (y1 - y0)
+        before = now
+    raise InputError(f"the stern plane did not reach {fraction:.0%} of a {amplitude_rad:g} rad step in {max_time_s:g} s")

@@ -74,10 +74,6 @@ class Servo:
     # Rotor inertia seen at the fin shaft (gear ratio^2 * rotor inertia, e.g. 100^2 * 1e-7 kg m^2) plus
     # the fins' own 1.4e-5 kg m^2; assumed. MuJoCo armature: no reaction on the hull, as for a geared servo.
     reflected_inertia_kg_m2: float = 1.0e-3
-    # The fixed-tendon coupling that puts the stern-plane moment on the hull is a spring, so by
-    # reciprocity it also puts M_delta * theta on the fin shaft. The servo is made stiff enough that
-    # this moves the plane by at most this many rad per rad of pitch: kp = |M_delta| / this.
-    coupling_deflection_error: float = 0.005
 
     def __post_init__(self) -> None:
         for name in (
@@ -85,7 +81,6 @@ class Servo:
             "time_constant_s",
             "rate_limit_rad_s",
             "reflected_inertia_kg_m2",
-            "coupling_deflection_error",
         ):
             object.__setattr__(self, name, _require_positive(f"servo.{name}", getattr(self, name)))
         if self.deflection_limit_rad >= math.pi / 2:

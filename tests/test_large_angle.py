@@ -89,14 +89,56 @@ def test_stern_plane_stops_at_its_limit_and_the_pitch_it_holds_is_asin(mode, sig
         widest = max(widest, abs(data.sensordata[sensor["stern_plane_angle"]]))
     deflection = data.sensordata[sensor["stern_plane_angle"]]
     pitch = data.sensordata[sensor["pitch"]]
-    # The plane stops at its limit. In realistic mode the coupling's reaction on the hinge (M_delta
-    # theta, 0.005 rad per rad of pitch through the servo) leans it 1.6 mrad into the soft end stop.
-    slack = 1e-9 if mode == "ideal" else 3e-3
-    assert deflection == pytest.approx(sign * limit, abs=slack)
-    assert widest <= limit + slack
+    # The plane stops at its limit, in both modes: nothing but the command moves it.
+    assert deflection == pytest.approx(sign * limit, abs=1e-9)
+    assert widest <= limit + 1e-9
     # m g BG sin(theta) = M_delta delta_max: sin(theta) = (b / a0) delta_max, not theta.
     holdable = max_holdable_pitch_rad(STRONG_PLANE)
-    assert abs(pitch) == pytest.approx(holdable, rel=1e-3 if mode == "ideal" else 1e-2)
+    assert abs(pitch) == pytest.approx(holdable, rel=1e-3)
     assert np.sign(pitch) == -sign  # a positive deflection pitches the nose down (b < 0)
     linear = max_holdable_pitch_rad(STRONG_PLANE, physical=False)
     assert holdable > 1.1 * linear
+
+
+# |b/a0| delta_max = 1.18 > 1: full deflection overpowers the restoring moment and the hull loops.
+LOOPING_PLANT = PitchPlant(b=-40.0, a1=10.6, a0=14.8)
+
+
+def _trajectory(model, data, theta0: float, commands: np.ndarray) -> np.ndarray:
+    """(theta - theta0, q, delta) after each physics step from rest at ``theta0``."""
+    data.qpos[0] = theta0
+    out = np.empty((len(commands), 3))
+    for i, u in enumerate(commands):
+        data.ctrl[0] = u
+        mujoco.mj_step(model, data)
+        out[i] = data.qpos[0] - theta0, data.qvel[0], data.qpos[1]
+    return out
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_the_same_attitude_gives_the_same_motion_whatever_the_turns_before(mode):
+    """theta = 2 pi and 4 pi are the attitude of theta = 0: same trim, same response to a command."""
+    commands = np.concatenate([np.zeros(300), np.full(1200, 0.1)])  # rest, then a 0.1 rad step
+    runs = []
+    for theta0 in (0.0, 2 * math.pi, 4 * math.pi):
+        _, model, data = _load(PAPER_PLANT, mode)
+        runs.append(_trajectory(model, data, theta0, commands))
+    for run in runs[1:]:
+        # Rounding of theta near 4 pi (2e-15 rad) is all that differs.
+        assert np.max(np.abs(run - runs[0])) < 1e-12
+    assert np.max(np.abs(runs[0][:300])) < 1e-15  # at rest nothing moves: no trim offset at any turn
+    assert abs(runs[0][-1, 2] - 0.1) < 1e-6
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_the_plane_never_passes_its_limit_while_the_hull_loops(mode):
+    calibrated, model, data = _load(LOOPING_PLANT, mode)
+    limit = calibrated.deflection_limit_rad
+    assert max_holdable_pitch_rad(LOOPING_PLANT, physical=False) > 1.0
+    n = round(24.0 / model.opt.timestep)
+    # 20 s of full deflection beyond the limit (it loops), then 4 s of full the other way.
+    commands = np.where(np.arange(n) < n * 5 // 6, -3.0 * limit, 3.0 * limit)
+    run = _trajectory(model, data, 0.0, commands)
+    assert np.max(run[:, 0]) > 4 * math.pi  # wound up by more than two turns
+    assert np.max(np.abs(run[:, 2])) <= limit + 1e-9
+    assert not any(w.number for w in data.warning)

@@ -150,3 +150,45 @@ def test_mujoco_rollout_reproduces_the_python_step_loop():
             mujoco.mj_step(model, data)
             mujoco.mj_getState(model, data, looped[i], full)
         assert np.array_equal(states[0], looped), mode
+
+
+def _rate_limited_lag_rise_s(amplitude: float, rate: float, tau: float, fraction: float) -> float:
+    """Analytic reference: a setpoint ramped at ``rate`` to ``amplitude``, then a first-order lag ``tau``."""
+    from scipy.optimize import brentq
+
+    ramp_end = amplitude / rate
+
+    def y(t: float) -> float:
+        if t <= ramp_end:
+            return rate * (t - tau * (1.0 - math.exp(-t / tau)))
+        y_end = rate * (ramp_end - tau * (1.0 - math.exp(-ramp_end / tau)))
+        return amplitude + (y_end - amplitude) * math.exp(-(t - ramp_end) / tau)
+
+    return brentq(lambda t: y(t) - fraction * amplitude, 0.0, 10.0)
+
+
+def _card_row(prefix: str) -> list[float]:
+    card = (MODEL_DIR / "README.md").read_text()
+    line = next(x for x in card.splitlines() if x.strip().startswith(f"| {prefix}"))
+    return [float(cell) for cell in line.strip().strip("|").split("|")[1:]]
+
+
+def test_the_realistic_servo_is_a_rate_limited_setpoint_then_the_lag_as_the_card_says():
+    from auvmj.identify import RISE_FRACTION, SERVO_STEPS_RAD, rise_time_s
+    from auvmj.vehicle import DEFAULT_VEHICLE
+
+    servo = DEFAULT_VEHICLE.servo
+    model = mujoco.MjModel.from_xml_string(build_model(mode="realistic").xml)
+    measured = [1e3 * rise_time_s(model, a) for a in SERVO_STEPS_RAD]
+    analytic = [1e3 * _rate_limited_lag_rise_s(a, servo.rate_limit_rad_s, servo.time_constant_s, RISE_FRACTION)
+                for a in SERVO_STEPS_RAD]
+    # The file is the analytic servo plus the hinge's follower (poles 0.5, 0.1 per step: under 2 ms).
+    for m, a in zip(measured, analytic):
+        assert 0.0 < m - a < 2.0
+    assert measured[-1] - measured[0] > 150.0  # a full step rises far slower than a small one
+    assert _card_row("command step") == pytest.approx(list(SERVO_STEPS_RAD))
+    assert _card_row("63 % rise") == pytest.approx(measured, abs=0.051)
+    assert _card_row("rate-limited setpoint") == pytest.approx(analytic, abs=0.051)
+    readme = (MODEL_DIR.parents[1] / "README.md").read_text()
+    assert f"53.9 ms for a 0.01 rad step, {measured[-1]:.1f} ms for a full 25 deg step" in readme
+    assert f"{measured[0]:.1f}" == "53.9"

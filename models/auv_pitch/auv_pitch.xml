@@ -46,8 +46,9 @@
   </worldbody>
 
   <tendon>
-    <!-- Carries the stern-plane moment: force F on length L = c_theta theta + delta gives the hull
-         c_theta F = M_delta u and the hinge F, which its spring turns into delta = u. -->
+    <!-- Carries the stern-plane moment: the actuator's force F on length L = c theta + delta gives the
+         hull c F = M_delta x (x: the actuator's output, rad) and the hinge F, which its spring turns
+         into delta = x. The tendon has no stiffness, so nothing depends on the pitch angle itself. -->
     <fixed name="stern_plane_drive">
       <joint joint="pitch" coef="-0.000119111047329"/>
       <joint joint="stern_plane_hinge" coef="1"/>
