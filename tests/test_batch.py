@@ -98,17 +98,17 @@ def test_batch_reproduces_the_dm_control_loop(loop_and_batch, i):
     _assert_metrics_close(a, b)
 
 
-def test_what_rollout_does_not_carry_is_only_the_warm_start_at_the_end_stop(loop_and_batch):
-    """Measured: bit-identical wherever no constraint acts; where the realistic plane sits on its end
-    stop (3 deg steps), the warm start rollout does not carry leaves rounding-level differences."""
+def test_rollout_carries_everything_even_with_the_plane_on_its_end_stop(loop_and_batch):
+    """Bit-identical in both modes. The plane reaches its end stop (3 deg steps) but no longer presses
+    into it (the realistic hull's moment is the servo's output, not a spring on the pitch), so the
+    solver's warm start, which rollout does not carry, never matters."""
     configs, loop, batch = loop_and_batch
     worst = {}
     for c, b, a in zip(configs, loop, batch.episodes):
-        end_stop = bool(np.max(np.abs(b.signals["delta"])) > math.radians(25.0))  # past the hinge's range
-        worst.setdefault((c.mode, end_stop), []).append(np.max(np.abs(a.signals["theta"] - b.signals["theta"])))
-    assert max(worst[("ideal", False)]) == 0.0
-    assert max(worst[("realistic", False)]) == 0.0
-    assert 0.0 < max(worst[("realistic", True)]) < 1e-14
+        at_stop = bool(np.max(np.abs(b.signals["delta"])) > math.radians(25.0) - 1e-6)
+        worst.setdefault((c.mode, at_stop), []).append(np.max(np.abs(a.signals["theta"] - b.signals["theta"])))
+    assert ("realistic", True) in worst and ("ideal", True) in worst
+    assert max(max(w) for w in worst.values()) == 0.0
 
 
 def test_logs_from_batch_signals_equal_the_loops_logs(tmp_path, realistic):
