@@ -19,8 +19,9 @@ import numpy as np
 from auvmj.linear.closed_loop import close_loop
 from auvmj.linear.metrics import StepMetrics
 from auvmj.plant import PAPER_PLANT
+from auvmj.sim.engines import DEFAULT_ENGINE, check_engine, run_episodes
 from auvmj.sim.environment import MODES, REALISTIC_CONTROL_RATE_HZ, check_mode
-from auvmj.sim.episode import DEFAULT_DURATION_S, Episode, EpisodeConfig, run_episode
+from auvmj.sim.episode import DEFAULT_DURATION_S, Episode, EpisodeConfig
 from controllers import CONTROLLER_IDS, Controller, make
 
 COMPARED = ("overshoot_pct", "settling_time_s", "steady_state_error")
@@ -145,34 +146,49 @@ def run_fidelity(
     log_dir: str | Path | None = "logs",
     realistic_rate_hz: float = REALISTIC_CONTROL_RATE_HZ,
     attribute: bool = True,
-    progress: Callable[[str], None] | None = None,
+    engine: str = DEFAULT_ENGINE,
+    threads: int | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> list[FidelityRow]:
+    """Every run the report needs, on ``engine`` (all of them in one batch by default)."""
     from auvmj.calibration import build_model
 
     for mode in modes:
         check_mode(mode)
+    check_engine(engine)
     controllers: list[Controller] = [make(cid) for cid in controller_ids]
     if log_dir is not None:
         log_dir = Path(log_dir)
         log_dir.mkdir(parents=True, exist_ok=True)
     needed = set(modes) | ({"ideal", "realistic"} if attribute and "realistic" in modes else set())
     models = {mode: build_model(mode=mode) for mode in sorted(needed)}
-    rows: list[FidelityRow] = []
-    ideal_runs: dict[str, Episode] = {}  # reused by the realistic-mode attribution
-    total = len(controllers) * len(modes)
-    done = 0
+    # One list of runs: the reported one per (mode, controller), then what the attribution needs.
+    runs: dict[tuple[str, str], EpisodeConfig] = {}
+    logs: dict[tuple[str, str], Path | None] = {}
+    rate = {"ideal": None, "realistic": realistic_rate_hz}
     for mode in modes:
         for c in controllers:
-            done += 1
-            if progress:
-                progress(f"[{done}/{total}] {mode} {c.id}")
+            runs[mode, c.id] = EpisodeConfig(c, amplitude_rad, duration_s=duration_s, mode=mode,
+                                             control_rate_hz=rate[mode])
+            logs[mode, c.id] = None if log_dir is None else log_dir / f"{c.id}_{mode}.mcap"
+    if attribute and "realistic" in modes:
+        physics_rate = 1.0 / models["realistic"].timestep
+        for c in controllers:
+            runs.setdefault(("ideal", c.id), EpisodeConfig(c, amplitude_rad, duration_s=duration_s, mode="ideal"))
+            runs["sampling", c.id] = EpisodeConfig(c, amplitude_rad, duration_s=duration_s, mode="ideal",
+                                                   control_rate_hz=realistic_rate_hz)
+            runs["servo", c.id] = EpisodeConfig(c, amplitude_rad, duration_s=duration_s, mode="realistic",
+                                                control_rate_hz=physics_rate)
+    keys = list(runs)
+    episodes = dict(zip(keys, run_episodes(
+        [runs[k] for k in keys], models=[models[runs[k].mode] for k in keys], engine=engine, threads=threads,
+        log_paths=[logs.get(k) for k in keys], progress=progress,
+    )))
+    rows: list[FidelityRow] = []
+    for mode in modes:
+        for c in controllers:
+            ep = episodes[mode, c.id]
             linear = close_loop(PAPER_PLANT, c).metrics(amplitude=amplitude_rad)
-            rate = None if mode == "ideal" else realistic_rate_hz
-            log_path = None if log_dir is None else log_dir / f"{c.id}_{mode}.mcap"
-            config = EpisodeConfig(c, amplitude_rad, duration_s=duration_s, mode=mode, control_rate_hz=rate)
-            ep = run_episode(config, model=models[mode], log_path=log_path)
-            if mode == "ideal":
-                ideal_runs[c.id] = ep
             delta = metric_deltas(linear, ep.metrics)
             row = FidelityRow(
                 id=c.id, mode=mode, linear=linear, physical=ep.metrics, delta=delta,
@@ -181,15 +197,8 @@ def run_fidelity(
                 signals=ep.signals,
             )
             if mode == "realistic" and attribute:
-                ideal = ideal_runs.get(c.id) or run_episode(
-                    EpisodeConfig(c, amplitude_rad, duration_s=duration_s, mode="ideal"), model=models["ideal"]
-                )
-                sampling = run_episode(
-                    EpisodeConfig(c, amplitude_rad, duration_s=duration_s, mode="ideal", control_rate_hz=rate),
-                    model=models["ideal"])
-                servo = run_episode(EpisodeConfig(c, amplitude_rad, duration_s=duration_s, mode="realistic",
-                                                  control_rate_hz=ideal.control_rate_hz), model=models["realistic"])
-                row.effects = effect_shares(linear, ideal, sampling, servo)
+                row.effects = effect_shares(linear, episodes["ideal", c.id], episodes["sampling", c.id],
+                                            episodes["servo", c.id])
                 row.causes = _attribute(linear, ep, row.effects, models["realistic"].deflection_limit_rad)
             rows.append(row)
     return rows

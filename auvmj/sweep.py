@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from auvmj.errors import InputError
@@ -17,7 +17,8 @@ from auvmj.fidelity import COMPARED, metric_deltas
 from auvmj.linear.closed_loop import close_loop
 from auvmj.linear.metrics import StepMetrics
 from auvmj.plant import PAPER_PLANT
-from auvmj.sim.episode import DEFAULT_DURATION_S, EpisodeConfig, SaturationWarning, run_episode
+from auvmj.sim.engines import DEFAULT_ENGINE, check_engine, run_episodes
+from auvmj.sim.episode import DEFAULT_DURATION_S, EpisodeConfig, SaturationWarning
 from controllers import Controller
 
 DEFAULT_AMPLITUDES_DEG = (0.5, 1.0, 2.0, 2.5, 3.0, 4.0)
@@ -51,25 +52,29 @@ def amplitude_sweep(
     mode: str = "realistic",
     duration_s: float = DEFAULT_DURATION_S,
     anti_windup: bool = True,
-    progress=None,
+    engine: str = DEFAULT_ENGINE,
+    threads: int | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> list[SweepRow]:
+    """One episode per amplitude on ``engine`` (one batch by default), each beside the linear metrics."""
     from auvmj.calibration import build_model, max_holdable_pitch_rad
 
+    check_engine(engine)
     if not amplitudes_rad:
         raise InputError("give at least one amplitude")
-    model = build_model(mode=mode)
-    largest = max_holdable_pitch_rad(model)
-    rows = []
-    for i, a in enumerate(amplitudes_rad, 1):
+    for a in amplitudes_rad:
         if not (math.isfinite(a) and a != 0.0):
             raise InputError(f"amplitudes must be finite and non-zero, got {a!r}")
-        if progress:
-            progress(f"[{i}/{len(amplitudes_rad)}] {math.degrees(a):g} deg")
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", SaturationWarning)  # the table says which are holdable
-            ep = run_episode(
-                EpisodeConfig(controller, a, duration_s=duration_s, mode=mode, anti_windup=anti_windup), model=model
-            )
+    model = build_model(mode=mode)
+    largest = max_holdable_pitch_rad(model)
+    configs = [EpisodeConfig(controller, a, duration_s=duration_s, mode=mode, anti_windup=anti_windup)
+               for a in amplitudes_rad]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SaturationWarning)  # the table says which are holdable
+        episodes = run_episodes(configs, models=[model] * len(configs), engine=engine, threads=threads,
+                                progress=progress)
+    rows = []
+    for a, ep in zip(amplitudes_rad, episodes):
         lin = close_loop(PAPER_PLANT, controller).metrics(amplitude=a)
         rows.append(SweepRow(a, lin, ep.metrics, metric_deltas(lin, ep.metrics), ep.saturated, abs(a) <= largest))
     return rows

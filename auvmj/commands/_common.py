@@ -6,6 +6,8 @@ import argparse
 import json
 import math
 import sys
+import time
+from collections.abc import Callable
 
 from auvmj.errors import InputError
 from auvmj.plant import PAPER_PLANT, PitchPlant, require_finite
@@ -63,6 +65,46 @@ def parse_sets(items: list[str]) -> dict[str, dict[str, float]]:
     for cid, params in out.items():
         make(cid, **params)  # validates the names now, with a clear message
     return out
+
+
+def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--engine", choices=("batch", "loop"), default="batch",
+                        help="batch: all episodes together on mujoco.rollout (default); loop: the dm_control loop, "
+                             "one episode after another")
+    parser.add_argument("--threads", type=int, default=None, metavar="N",
+                        help="threads of the batched engine (default: the machine's cores)")
+
+
+def engine_options(args: argparse.Namespace) -> dict:
+    """``engine`` and ``threads`` from the flags, the thread count checked."""
+    if args.threads is not None and args.threads < 1:
+        raise InputError(f"--threads must be a positive whole number, got {args.threads}")
+    return {"engine": args.engine, "threads": args.threads}
+
+
+# Progress is shown only for runs that last longer than this (s), and redrawn at most this often.
+PROGRESS_AFTER_S = 2.0
+PROGRESS_EVERY_S = 0.5
+
+
+def progress_printer(command: str, *, quiet: bool) -> Callable[[float], None] | None:
+    """A ``progress(fraction)`` that redraws one line on stderr once a run has lasted a few seconds;
+    None (no progress) with ``quiet`` (``--json``) or when stderr is not a terminal."""
+    if quiet or not sys.stderr.isatty():
+        return None
+    start = time.monotonic()
+    shown = [0.0]
+
+    def progress(fraction: float) -> None:
+        now = time.monotonic()
+        if now - start < PROGRESS_AFTER_S or (fraction < 1.0 and now - shown[0] < PROGRESS_EVERY_S):
+            return
+        shown[0] = now
+        end = "\n" if fraction >= 1.0 else ""
+        print(f"\rauvmj {command}: {100 * fraction:3.0f} % ({now - start:.0f} s)", end=end, file=sys.stderr,
+              flush=True)
+
+    return progress
 
 
 def add_json_argument(parser: argparse.ArgumentParser) -> None:

@@ -6,7 +6,13 @@ import argparse
 import math
 import sys
 
-from auvmj.commands._common import add_json_argument, print_json
+from auvmj.commands._common import (
+    add_engine_arguments,
+    add_json_argument,
+    engine_options,
+    print_json,
+    progress_printer,
+)
 from auvmj.errors import InputError
 
 NAME = "fidelity"
@@ -21,6 +27,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log-dir", default="logs", metavar="DIR", help="where the MCAP logs go (default logs/)")
     parser.add_argument("--no-logs", action="store_true", help="write no MCAP logs")
     parser.add_argument("--plot", default=None, metavar="PNG", help="also draw linear against physical responses")
+    add_engine_arguments(parser)
     add_json_argument(parser)
 
 
@@ -38,18 +45,15 @@ def run(args: argparse.Namespace) -> int:
     if args.plot is not None and not args.plot.lower().endswith(".png"):
         raise InputError(f"--plot must name a .png file, got {args.plot}")
     amplitude = math.radians(args.amplitude_deg)
-
-    def progress(msg: str) -> None:
-        print(msg, file=sys.stderr, flush=True)
-
     rows = run_fidelity(
         amplitude_rad=amplitude, modes=modes, controller_ids=ids, duration_s=args.duration,
-        log_dir=None if args.no_logs else args.log_dir, progress=progress,
+        log_dir=None if args.no_logs else args.log_dir, progress=progress_printer(NAME, quiet=args.json),
+        **engine_options(args),
     )
     if args.plot is not None:
         from auvmj.fidelity import plot_fidelity
 
-        progress(f"wrote {plot_fidelity(rows, args.plot, amplitude)}")
+        print(f"wrote {plot_fidelity(rows, args.plot, amplitude)}", file=sys.stderr, flush=True)
     if args.json:
         print_json({"amplitude_rad": amplitude, "rows": [r.to_json() for r in rows]})
     else:

@@ -4,9 +4,16 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 
-from auvmj.commands._common import add_json_argument, add_set_argument, parse_sets, print_json
+from auvmj.commands._common import (
+    add_engine_arguments,
+    add_json_argument,
+    add_set_argument,
+    engine_options,
+    parse_sets,
+    print_json,
+    progress_printer,
+)
 from auvmj.errors import InputError
 
 NAME = "sweep"
@@ -25,6 +32,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=15.0, metavar="S", help="episode length (s, default 15)")
     parser.add_argument("--no-anti-windup", action="store_true", help="let the integrators wind up")
     add_set_argument(parser)
+    add_engine_arguments(parser)
     add_json_argument(parser)
 
 
@@ -41,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     amplitudes = [math.radians(a) for a in args.amplitudes_deg]
     rows = amplitude_sweep(
         controller, amplitudes, mode=args.mode, duration_s=args.duration, anti_windup=not args.no_anti_windup,
-        progress=None if args.json else (lambda m: print(m, file=sys.stderr, flush=True)),
+        progress=progress_printer(NAME, quiet=args.json), **engine_options(args),
     )
     largest = max_holdable_pitch_rad(build_model(mode=args.mode))
     if args.json:

@@ -170,6 +170,7 @@ def _prepare(configs: Sequence[EpisodeConfig], models) -> list[_Prepared]:
                          "or one for all")
     default_models: dict[str, object] = {}
     compiled: dict[int, mujoco.MjModel] = {}
+    discretised: dict[tuple, DiscreteController] = {}
     out = []
     for i, (config, model) in enumerate(zip(configs, models)):
         _check_config(i, config)
@@ -191,8 +192,13 @@ def _prepare(configs: Sequence[EpisodeConfig], models) -> list[_Prepared]:
                              f" an episode is recorded up to {MAX_PHYSICS_STEPS:,}")
         # dm_control's Environment ends the episode at the first control step with step_count >= limit.
         control_steps = max(1, math.ceil(config.duration_s / (dt * n)))
-        dc = DiscreteController(config.controller, n * dt, limit=model.deflection_limit_rad,
-                                anti_windup=config.anti_windup)
+        # Discretised once per distinct controller (scipy's cont2discrete takes 0.4 ms, and tens of ms
+        # when BLAS threads compete for a busy machine); the bank copies the matrices, not the object.
+        key = (config.controller, n * dt, model.deflection_limit_rad, config.anti_windup)
+        if key not in discretised:
+            discretised[key] = DiscreteController(config.controller, n * dt, limit=model.deflection_limit_rad,
+                                                  anti_windup=config.anti_windup)
+        dc = discretised[key]
         out.append(_Prepared(i, config, model, m, dt, rate, n, control_steps, dc))
     return out
 
@@ -202,7 +208,8 @@ class _RolloutPhysics:
 
     Every array handed to rollout is exactly shaped and contiguous (``skip_checks=True`` requires it
     and saves the wrapper's checks on every call); the buffers are allocated once and rebuilt only
-    when episodes leave the batch (:meth:`select`)."""
+    when episodes leave the batch (:meth:`select`). No sensordata is asked for (the observations
+    come from the state), so rollout copies none."""
 
     def __init__(self, pool: mj_rollout.Rollout, models: list[mujoco.MjModel], threads: int, substeps: int):
         m = models[0]
@@ -222,7 +229,6 @@ class _RolloutPhysics:
         self.state0 = np.ascontiguousarray(state0)
         self.previous = np.empty_like(self.state0)  # the state0 of the last call (double-buffered)
         self.state = np.empty((n, self.substeps, self.nstate))
-        self.sensordata = np.empty((n, self.substeps, m.nsensordata))
         self.control = np.zeros((n, self.substeps, m.nu))
         self.chunk_size = max(1, math.ceil(n / self.threads))  # one chunk per thread: least hand-over
 
@@ -233,7 +239,7 @@ class _RolloutPhysics:
     def step(self) -> None:
         """Advance every episode ``substeps`` steps under ``control``; ``state`` gets the states after each."""
         self.pool.rollout(self.models, self.datas, self.state0, self.control, control_spec=CONTROL_SPEC,
-                          skip_checks=True, nstep=self.substeps, state=self.state, sensordata=self.sensordata,
+                          skip_checks=True, nstep=self.substeps, state=self.state, sensordata=None,
                           chunk_size=self.chunk_size)
         np.copyto(self.previous, self.state[:, -1, :])
         self.state0, self.previous = self.previous, self.state0
@@ -279,7 +285,8 @@ def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, 
     saturated = np.zeros(n_ep, dtype=bool)
     errors: dict[int, PhysicsError] = {}
     # Per live row (the episodes still in the batch, in order): position in eps, batch index, inputs.
-    live = np.arange(n_ep)
+    live: np.ndarray | slice = slice(None)  # all of them: a slice, which numpy indexes fastest
+    positions = np.arange(n_ep)
     indices = np.array([e.index for e in eps])
     amplitude = np.array([e.config.amplitude_rad for e in eps])
     switch_at = np.array([e.config.step_time_s - REFERENCE_EPS for e in eps])
@@ -304,15 +311,16 @@ def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, 
         ok &= np.abs(physics.state0[:, i_q]) <= DIVERGED_PITCH_RATE
         ok &= np.isfinite(u)
         for row in np.flatnonzero(~ok):
-            e = live[row]
+            e = positions[row]
             errors[int(eps[e].index)] = _divergence(eps[e], chunk[row], times[k * n: (k + 1) * n + 1],
                                                     physics.previous[row], idx, float(u[row]))
-        keep = ok & (lengths[live] > k + 1)
+        keep = ok & (lengths[positions] > k + 1)
         if not keep.all():
             if not keep.any():
                 tick(k_max - k)
                 break
-            live, indices, amplitude, switch_at = live[keep], indices[keep], amplitude[keep], switch_at[keep]
+            positions, indices, amplitude, switch_at = positions[keep], indices[keep], amplitude[keep], switch_at[keep]
+            live = positions
             physics.select(keep)
             bank.select(keep)
         tick(1)

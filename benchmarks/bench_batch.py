@@ -1,0 +1,172 @@
+"""Benchmark: the batched closed-loop engine against open-loop rollout and the dm_control loop, in one run.
+
+Measured side by side (interleaved, median of --repeats), on the calibrated models, the five
+controllers in turn across the batch, 1 deg steps:
+
+  realistic_100hz     realistic mode, 100 Hz control (10 physics steps per rollout call), N = 256,
+                      10 s episodes: run_batch (closed loop, recording, metrics) against ONE open-loop
+                      mujoco.rollout call of the same model, steps, N and threads.      target <= 1.1x
+  ideal_physics_rate  ideal mode, control at every physics step (one rollout call per step),
+                      N = 2048: the same comparison; the per-call overhead is the part measured.
+                                                                                        target <= 1.4x
+  speedup_vs_loop     realistic mode: episodes per second per thread of run_batch on one thread
+                      against the dm_control episode loop (EpisodeRunner.run).          target >= 3x
+  thread_scaling      realistic mode: run_batch on 2 threads against 1.                 target >= 1.7x
+
+Each closed-loop figure is also split into the time inside rollout calls and the rest (controllers,
+recording, checks, metrics). The machine may be shared: ratios, not absolute times, carry over.
+
+    python benchmarks/bench_batch.py [--repeats 3] [--quick] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import time
+
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+from auvmj.calibration import build_model
+from auvmj.sim import batch as batch_module
+from auvmj.sim.batch import FULL_PHYSICS, default_threads, run_batch
+from auvmj.sim.episode import EpisodeConfig, EpisodeRunner
+from controllers import CONTROLLER_IDS, make
+
+TARGETS = {"realistic_100hz": 1.1, "ideal_physics_rate": 1.4, "speedup_vs_loop": 3.0, "thread_scaling": 1.7}
+
+
+def configs(mode: str, n: int, duration: float) -> list[EpisodeConfig]:
+    return [EpisodeConfig(make(CONTROLLER_IDS[i % len(CONTROLLER_IDS)]), math.radians(1.0), duration_s=duration,
+                          mode=mode) for i in range(n)]
+
+
+class Timed:
+    """run_batch with the time spent inside rollout calls counted apart."""
+
+    def __init__(self) -> None:
+        self.inside = 0.0
+        original = batch_module._RolloutPhysics.step
+
+        def step(physics) -> None:
+            t0 = time.perf_counter()
+            original(physics)
+            self.inside += time.perf_counter() - t0
+
+        self.original, self.step = original, step
+
+    def __call__(self, cfgs, model, threads: int) -> tuple[float, float]:
+        self.inside = 0.0
+        batch_module._RolloutPhysics.step = self.step
+        try:
+            t0 = time.perf_counter()
+            run_batch(cfgs, models=model, threads=threads, keep_signals=False)
+            total = time.perf_counter() - t0
+        finally:
+            batch_module._RolloutPhysics.step = self.original
+        return total, self.inside
+
+
+def open_loop(model, n: int, steps: int, threads: int) -> float:
+    """One rollout call of ``steps`` steps for ``n`` episodes from trim under a constant command."""
+    m = mujoco.MjModel.from_xml_string(model.xml)
+    datas = [mujoco.MjData(m) for _ in range(threads)]
+    state0 = np.zeros((n, mujoco.mj_stateSize(m, FULL_PHYSICS)))
+    control = np.full((n, steps, m.nu), 0.01)
+    state = np.empty((n, steps, state0.shape[1]))
+    with mj_rollout.Rollout(nthread=threads if threads > 1 else 0) as pool:
+        t0 = time.perf_counter()
+        pool.rollout([m] * n, datas, state0, control, skip_checks=True, nstep=steps, state=state, sensordata=None,
+                     chunk_size=max(1, math.ceil(n / threads)))
+        return time.perf_counter() - t0
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--quick", action="store_true", help="smaller batches and shorter episodes")
+    parser.add_argument("--threads", type=int, default=None, help="default: the machine's cores (at least 2 "
+                        "are used for the scaling figure)")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    threads = args.threads or default_threads()
+    q = args.quick
+    real_n, real_dur = (64, 4.0) if q else (256, 10.0)
+    ideal_n, ideal_dur = (512, 1.0) if q else (2048, 2.0)
+    loop_dur = real_dur
+    realistic, ideal = build_model(mode="realistic"), build_model(mode="ideal")
+    dt = realistic.timestep
+    real_cfg, ideal_cfg = configs("realistic", real_n, real_dur), configs("ideal", ideal_n, ideal_dur)
+    runner = EpisodeRunner(configs("realistic", 1, loop_dur)[0], model=realistic)
+    timed = Timed()
+    timed(real_cfg[:8], realistic, 1)  # warm-up
+    runner.run()
+
+    rows: dict[str, list] = {k: [] for k in ("real", "real_open", "real_1", "real_open_1", "ideal", "ideal_open",
+                                             "loop")}
+    for _ in range(args.repeats):  # interleaved, so that a noisy machine hits all of them alike
+        rows["real"].append(timed(real_cfg, realistic, threads))
+        rows["real_open"].append(open_loop(realistic, real_n, int(round(real_dur / dt)), threads))
+        rows["real_1"].append(timed(real_cfg, realistic, 1))
+        rows["real_open_1"].append(open_loop(realistic, real_n, int(round(real_dur / dt)), 1))
+        rows["ideal"].append(timed(ideal_cfg, ideal, threads))
+        rows["ideal_open"].append(open_loop(ideal, ideal_n, int(round(ideal_dur / dt)), threads))
+        t0 = time.perf_counter()
+        for _ in range(3):
+            runner.run()
+        rows["loop"].append((time.perf_counter() - t0) / 3)
+
+    def med(key: str, part: int | None = None) -> float:
+        return statistics.median(r if part is None else r[part] for r in rows[key])
+
+    real_steps, ideal_steps = real_n * round(real_dur / dt), ideal_n * round(ideal_dur / dt)
+    per = {
+        "real": 1e6 * med("real", 0) / real_steps, "real_open": 1e6 * med("real_open") / real_steps,
+        "real_1": 1e6 * med("real_1", 0) / real_steps, "real_open_1": 1e6 * med("real_open_1") / real_steps,
+        "ideal": 1e6 * med("ideal", 0) / ideal_steps, "ideal_open": 1e6 * med("ideal_open") / ideal_steps,
+        "loop": 1e6 * med("loop") / round(loop_dur / dt),
+    }
+    inside = {"real": 1e6 * med("real", 1) / real_steps, "real_1": 1e6 * med("real_1", 1) / real_steps,
+              "ideal": 1e6 * med("ideal", 1) / ideal_steps}
+    # episodes per second per thread: the loop runs one episode on one thread
+    speedup = (1.0 / (med("real_1", 0) / real_n * real_dur / loop_dur)) / (1.0 / med("loop"))
+    result = {
+        "threads": threads,
+        "realistic_100hz": {"n": real_n, "duration_s": real_dur, "us_per_step_closed_loop": per["real"],
+                            "us_per_step_open_loop": per["real_open"], "us_per_step_inside_rollout": inside["real"],
+                            "ratio_to_rollout": per["real"] / per["real_open"],
+                            "ratio_to_rollout_1_thread": per["real_1"] / per["real_open_1"]},
+        "ideal_physics_rate": {"n": ideal_n, "duration_s": ideal_dur, "us_per_step_closed_loop": per["ideal"],
+                               "us_per_step_open_loop": per["ideal_open"],
+                               "us_per_step_inside_rollout": inside["ideal"],
+                               "ratio_to_rollout": per["ideal"] / per["ideal_open"]},
+        "loop_us_per_step": per["loop"],
+        "speedup_vs_loop": speedup,
+        "thread_scaling": med("real_1", 0) / med("real", 0),
+        "repeats": args.repeats,
+    }
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return
+    print(f"median of {args.repeats}, {threads} threads, us per physics step per episode")
+    r, i = result["realistic_100hz"], result["ideal_physics_rate"]
+    print(f"realistic, 100 Hz, N = {real_n}, {real_dur:g} s: closed loop {r['us_per_step_closed_loop']:.3f} "
+          f"(inside rollout {r['us_per_step_inside_rollout']:.3f}), open-loop rollout {r['us_per_step_open_loop']:.3f}")
+    print(f"ideal, 1 kHz, N = {ideal_n}, {ideal_dur:g} s: closed loop {i['us_per_step_closed_loop']:.3f} "
+          f"(inside rollout {i['us_per_step_inside_rollout']:.3f}), open-loop rollout {i['us_per_step_open_loop']:.3f}")
+    print(f"dm_control loop, realistic, one episode: {per['loop']:.3f}; batch on 1 thread: {per['real_1']:.3f}")
+    figures = {"realistic_100hz": r["ratio_to_rollout"], "ideal_physics_rate": i["ratio_to_rollout"],
+               "speedup_vs_loop": result["speedup_vs_loop"], "thread_scaling": result["thread_scaling"]}
+    for key, value in figures.items():
+        target = TARGETS[key]
+        upper = key in ("realistic_100hz", "ideal_physics_rate")
+        met = value <= target if upper else value >= target
+        print(f"  {key:<20} {value:6.2f}x  (target {'<=' if upper else '>='} {target}x: {'met' if met else 'NOT met'})")
+
+
+if __name__ == "__main__":
+    main()
