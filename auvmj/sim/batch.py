@@ -22,11 +22,14 @@ How one batch runs (:func:`run_batch`):
   of that state: pitch and pitch rate, the reference from the state's time.
 - What rollout does not carry across calls, measured against the dm_control loop
   (``tests/test_batch.py``, README "Batched engine"): the constraint solver's warm start
-  (``qacc_warmstart``) is not part of the state, and rollout starts every call from a zero warm
-  start; it matters only while a constraint (the stern plane's end stop) is active, and for these
-  models it never is, so trajectories equal the loop's bit for bit. Rollout's ``sensordata`` is
-  computed inside each step before integration, one step behind the returned state, so the engine
-  reads the observations from the state itself (the sensors are joint positions and velocities).
+  (``qacc_warmstart``) is not part of the state, and rollout zeroes it at the start of every call;
+  it matters only while a constraint (the stern plane's end stop) is active. With the current models
+  no constraint ever becomes active (the plane reaches its stop but does not press into it), and
+  trajectories equal the loop's bit for bit; with the earlier pid servo, whose plane pressed past its
+  stop for most of a saturated run, the difference was at most 2.2e-16 rad over 10 s. Rollout's
+  ``sensordata`` is computed inside each step before integration, one step behind the returned
+  state, so the engine reads the observations from the state itself (the sensors are joint
+  positions and velocities). Models in one call must have the same sizes, hence the groups.
 - Observations are taken from the state, so the models are compiled without the sensor-history
   buffers the loop's recorder uses (which change neither the sensors nor the motion).
 
@@ -34,7 +37,9 @@ Divergence is judged per episode from its own state, because MuJoCo's warning co
 thread's data, not per episode: a non-finite state or command, a pitch rate beyond
 :data:`~auvmj.sim.physics.DIVERGED_PITCH_RATE` at the end of a control period (where the loop checks
 it), or time that does not advance by exactly one timestep per step (MuJoCo resets the data after a
-bad-acceleration warning). That episode stops with a :class:`~auvmj.errors.PhysicsError` naming its
+bad-acceleration warning, and rollout repeats the state of an episode that warned for the rest of
+the call; a reset in an episode's very first step is invisible, as it returns the state it started
+from, and the next one is seen). That episode stops with a :class:`~auvmj.errors.PhysicsError` naming its
 index, time and state (``BatchResult.errors``); the others go on.
 
 Memory: per episode, ``8 * (steps + 1)`` bytes for each recorded physics-rate field
