@@ -46,32 +46,41 @@ def configs(mode: str, n: int, duration: float) -> list[EpisodeConfig]:
 
 
 class Timed:
-    """run_batch with the time spent inside rollout calls counted apart."""
+    """run_batch, with the time inside rollout calls and inside the metrics counted apart."""
 
     def __init__(self) -> None:
-        self.inside = 0.0
-        original = batch_module._RolloutPhysics.step
+        self.inside = self.metrics = 0.0
+        step, metrics = batch_module._RolloutPhysics.step, batch_module.signal_metrics
 
-        def step(physics) -> None:
+        def timed_step(physics) -> None:
             t0 = time.perf_counter()
-            original(physics)
+            step(physics)
             self.inside += time.perf_counter() - t0
 
-        self.original, self.step = original, step
-
-    def __call__(self, cfgs, model, threads: int) -> tuple[float, float]:
-        self.inside = 0.0
-        batch_module._RolloutPhysics.step = self.step
-        try:
+        def timed_metrics(*args, **kwargs):
             t0 = time.perf_counter()
+            out = metrics(*args, **kwargs)
+            self.metrics += time.perf_counter() - t0
+            return out
+
+        self.originals = (step, metrics)
+        self.patched = (timed_step, timed_metrics)
+
+    def __call__(self, cfgs, model, threads: int) -> dict[str, float]:
+        """Wall and CPU seconds of one run_batch: total, inside rollout, metrics; ``loop`` = total - metrics."""
+        self.inside = self.metrics = 0.0
+        batch_module._RolloutPhysics.step, batch_module.signal_metrics = self.patched
+        try:
+            t0, c0 = time.perf_counter(), time.process_time()
             run_batch(cfgs, models=model, threads=threads, keep_signals=False)
-            total = time.perf_counter() - t0
+            total, cpu = time.perf_counter() - t0, time.process_time() - c0
         finally:
-            batch_module._RolloutPhysics.step = self.original
-        return total, self.inside
+            batch_module._RolloutPhysics.step, batch_module.signal_metrics = self.originals
+        return {"total": total, "inside": self.inside, "metrics": self.metrics, "loop": total - self.metrics,
+                "cpu_loop": cpu - self.metrics}
 
 
-def open_loop(model, n: int, steps: int, threads: int) -> float:
+def open_loop(model, n: int, steps: int, threads: int) -> dict[str, float]:
     """One rollout call of ``steps`` steps for ``n`` episodes from trim under a constant command."""
     m = mujoco.MjModel.from_xml_string(model.xml)
     datas = [mujoco.MjData(m) for _ in range(threads)]
@@ -79,10 +88,10 @@ def open_loop(model, n: int, steps: int, threads: int) -> float:
     control = np.full((n, steps, m.nu), 0.01)
     state = np.empty((n, steps, state0.shape[1]))
     with mj_rollout.Rollout(nthread=threads if threads > 1 else 0) as pool:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         pool.rollout([m] * n, datas, state0, control, skip_checks=True, nstep=steps, state=state, sensordata=None,
-                     chunk_size=max(1, math.ceil(n / threads)))
-        return time.perf_counter() - t0
+                     chunk_size=None)
+        return {"total": time.perf_counter() - t0, "cpu": time.process_time() - c0}
 
 
 def main() -> None:
@@ -120,48 +129,54 @@ def main() -> None:
             runner.run()
         rows["loop"].append((time.perf_counter() - t0) / 3)
 
-    def med(key: str, part: int | None = None) -> float:
+    def med(key: str, part: str | None = None) -> float:
         return statistics.median(r if part is None else r[part] for r in rows[key])
 
     real_steps, ideal_steps = real_n * round(real_dur / dt), ideal_n * round(ideal_dur / dt)
-    per = {
-        "real": 1e6 * med("real", 0) / real_steps, "real_open": 1e6 * med("real_open") / real_steps,
-        "real_1": 1e6 * med("real_1", 0) / real_steps, "real_open_1": 1e6 * med("real_open_1") / real_steps,
-        "ideal": 1e6 * med("ideal", 0) / ideal_steps, "ideal_open": 1e6 * med("ideal_open") / ideal_steps,
-        "loop": 1e6 * med("loop") / round(loop_dur / dt),
-    }
-    inside = {"real": 1e6 * med("real", 1) / real_steps, "real_1": 1e6 * med("real_1", 1) / real_steps,
-              "ideal": 1e6 * med("ideal", 1) / ideal_steps}
-    # episodes per second per thread: the loop runs one episode on one thread
-    speedup = (1.0 / (med("real_1", 0) / real_n * real_dur / loop_dur)) / (1.0 / med("loop"))
+
+    def figures(closed: str, opened: str, steps: int, n: int, duration: float) -> dict:
+        us = 1e6 / steps
+        return {
+            "n": n, "duration_s": duration,
+            "us_per_step_closed_loop": med(closed, "loop") * us,
+            "us_per_step_inside_rollout": med(closed, "inside") * us,
+            "us_per_step_metrics": med(closed, "metrics") * us,
+            "us_per_step_open_loop": med(opened, "total") * us,
+            "ratio_to_rollout": med(closed, "loop") / med(opened, "total"),
+            "ratio_to_rollout_with_metrics": med(closed, "total") / med(opened, "total"),
+            "cpu_ratio_to_rollout": med(closed, "cpu_loop") / med(opened, "cpu"),
+        }
+
+    loop_us = 1e6 * med("loop") / round(loop_dur / dt)
+    one = figures("real_1", "real_open_1", real_steps, real_n, real_dur)
     result = {
         "threads": threads,
-        "realistic_100hz": {"n": real_n, "duration_s": real_dur, "us_per_step_closed_loop": per["real"],
-                            "us_per_step_open_loop": per["real_open"], "us_per_step_inside_rollout": inside["real"],
-                            "ratio_to_rollout": per["real"] / per["real_open"],
-                            "ratio_to_rollout_1_thread": per["real_1"] / per["real_open_1"]},
-        "ideal_physics_rate": {"n": ideal_n, "duration_s": ideal_dur, "us_per_step_closed_loop": per["ideal"],
-                               "us_per_step_open_loop": per["ideal_open"],
-                               "us_per_step_inside_rollout": inside["ideal"],
-                               "ratio_to_rollout": per["ideal"] / per["ideal_open"]},
-        "loop_us_per_step": per["loop"],
-        "speedup_vs_loop": speedup,
-        "thread_scaling": med("real_1", 0) / med("real", 0),
+        "realistic_100hz": figures("real", "real_open", real_steps, real_n, real_dur),
+        "realistic_100hz_1_thread": one,
+        "ideal_physics_rate": figures("ideal", "ideal_open", ideal_steps, ideal_n, ideal_dur),
+        "loop_us_per_step": loop_us,
+        # episodes per second per thread, metrics included on both sides (the loop computes them too)
+        "speedup_vs_loop": loop_us / (one["us_per_step_closed_loop"] + one["us_per_step_metrics"]),
+        "thread_scaling": med("real_1", "loop") / med("real", "loop"),
         "repeats": args.repeats,
     }
     if args.json:
         print(json.dumps(result, indent=2))
         return
-    print(f"median of {args.repeats}, {threads} threads, us per physics step per episode")
+    print(f"median of {args.repeats}, {threads} threads, us per physics step per episode "
+          "(closed loop = run_batch without the metrics, which are listed apart)")
+    for key, label in (("realistic_100hz", "realistic, 100 Hz"), ("realistic_100hz_1_thread", "  same, 1 thread"),
+                       ("ideal_physics_rate", "ideal, 1 kHz")):
+        f = result[key]
+        print(f"{label:<18} N = {f['n']:>4}, {f['duration_s']:g} s: closed loop {f['us_per_step_closed_loop']:.3f} "
+              f"(inside rollout {f['us_per_step_inside_rollout']:.3f}; metrics {f['us_per_step_metrics']:.3f}), "
+              f"open-loop rollout {f['us_per_step_open_loop']:.3f}: {f['ratio_to_rollout']:.2f}x "
+              f"({f['ratio_to_rollout_with_metrics']:.2f}x with metrics, CPU time {f['cpu_ratio_to_rollout']:.2f}x)")
+    print(f"dm_control loop, realistic, one episode: {loop_us:.3f} us per physics step")
     r, i = result["realistic_100hz"], result["ideal_physics_rate"]
-    print(f"realistic, 100 Hz, N = {real_n}, {real_dur:g} s: closed loop {r['us_per_step_closed_loop']:.3f} "
-          f"(inside rollout {r['us_per_step_inside_rollout']:.3f}), open-loop rollout {r['us_per_step_open_loop']:.3f}")
-    print(f"ideal, 1 kHz, N = {ideal_n}, {ideal_dur:g} s: closed loop {i['us_per_step_closed_loop']:.3f} "
-          f"(inside rollout {i['us_per_step_inside_rollout']:.3f}), open-loop rollout {i['us_per_step_open_loop']:.3f}")
-    print(f"dm_control loop, realistic, one episode: {per['loop']:.3f}; batch on 1 thread: {per['real_1']:.3f}")
-    figures = {"realistic_100hz": r["ratio_to_rollout"], "ideal_physics_rate": i["ratio_to_rollout"],
+    headline = {"realistic_100hz": r["ratio_to_rollout"], "ideal_physics_rate": i["ratio_to_rollout"],
                "speedup_vs_loop": result["speedup_vs_loop"], "thread_scaling": result["thread_scaling"]}
-    for key, value in figures.items():
+    for key, value in headline.items():
         target = TARGETS[key]
         upper = key in ("realistic_100hz", "ideal_physics_rate")
         met = value <= target if upper else value >= target

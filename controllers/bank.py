@@ -23,28 +23,33 @@ from controllers.discrete import DiscreteController
 
 
 class DiscreteControllerBank:
-    """``step(r, theta, q)`` for N controllers at once; ``saturated`` says which were clipped."""
+    """``step(r, theta, q)`` for N controllers at once; ``saturated`` says which were clipped.
+
+    Layout: one coefficient array ``M`` of shape (1 + order, order + 3, N): row 0 holds each
+    controller's output coefficients [C, D], rows 1.. its state update [A, B], against the stacked
+    inputs ``W = [x; r; theta; q]``. One multiply and one sum over the middle axis then give the
+    free output and the next state of every controller together; numpy sums a non-innermost axis
+    term by term in order, which is DiscreteController's order (checked bit for bit in the tests).
+    """
 
     def __init__(self, controllers: Sequence[DiscreteController]) -> None:
         n = len(controllers)
         order = max((c._n for c in controllers), default=0)
         self.size, self.order = n, order
-        self._a = np.zeros((order, order, n))  # [row i, column j, episode]: last axis contiguous per term
-        self._b = np.zeros((order, 3, n))
-        self._c = np.zeros((order, n))
-        self._d = np.zeros((3, n))
+        m = np.zeros((1 + order, order + 3, n))
         self._limit = np.full(n, np.inf)
         self._anti_windup = np.zeros(n, dtype=bool)
         for e, dc in enumerate(controllers):
             k = dc._n
             if k:
-                self._a[:k, :k, e] = np.array(dc._ad)
-                self._b[:k, :, e] = np.array(dc._bd)
-                self._c[:k, e] = dc._cd
-            self._d[:, e] = dc._dd
+                m[0, :k, e] = dc._cd
+                m[1:1 + k, :k, e] = np.array(dc._ad)
+                m[1:1 + k, order:, e] = np.array(dc._bd)
+            m[0, order:, e] = dc._dd
             if dc.limit is not None:
                 self._limit[e] = dc.limit
             self._anti_windup[e] = dc.anti_windup
+        self._m = m
         self.controllers = list(controllers)
         self.reset()
 
@@ -52,47 +57,40 @@ class DiscreteControllerBank:
         """Zero every controller's state."""
         self._x = np.zeros((self.order, self.size))
         self.saturated = np.zeros(self.size, dtype=bool)
+        self._w = np.empty((self.order + 3, self.size))
+        self._product = np.empty_like(self._m)
 
     def select(self, keep: np.ndarray) -> None:
         """Keep only the controllers where the boolean array ``keep`` is true, states and all."""
-        self._a, self._b, self._c, self._d = self._a[..., keep], self._b[..., keep], self._c[:, keep], self._d[:, keep]
-        self._limit, self._anti_windup = self._limit[keep], self._anti_windup[keep]
-        self._x, self.saturated = self._x[:, keep], self.saturated[keep]
+        x, saturated = self._x[:, keep], self.saturated[keep]
+        self._m, self._limit, self._anti_windup = self._m[..., keep], self._limit[keep], self._anti_windup[keep]
         self.controllers = [c for c, k in zip(self.controllers, keep) if k]
         self.size = len(self.controllers)
+        self.reset()
+        self._x, self.saturated = x, saturated
 
     @property
     def state(self) -> np.ndarray:
         """Controller states, (order, N); rows beyond an episode's own order stay zero."""
         return self._x
 
-    def _output(self, x: np.ndarray, r: np.ndarray, theta: np.ndarray, q: np.ndarray) -> np.ndarray:
-        acc = np.zeros(self.size)
-        for j in range(self.order):  # sum(c * x) from 0, term by term, as DiscreteController._output
-            acc += self._c[j] * x[j]
-        d = self._d
-        return acc + d[0] * r + d[1] * theta + d[2] * q
-
     def step(self, r: np.ndarray, theta: np.ndarray, q: np.ndarray) -> np.ndarray:
-        x = self._x
-        u_free = self._output(x, r, theta, q)
+        o, w = self.order, self._w
+        w[:o] = self._x
+        w[o], w[o + 1], w[o + 2] = r, theta, q
+        y = np.multiply(self._m, w, out=self._product).sum(axis=1)
+        u_free, x_next = y[0], y[1:]
         lim = self._limit
         u = np.where(u_free > lim, lim, np.where(u_free < -lim, -lim, u_free))
         saturated = u != u_free
         self.saturated = saturated
-        if self.order:
-            x_next = np.empty_like(x)
-            for i in range(self.order):
-                acc = np.zeros(self.size)
-                for j in range(self.order):
-                    acc += self._a[i, j] * x[j]
-                b = self._b[i]
-                x_next[i] = acc + b[0] * r + b[1] * theta + b[2] * q
+        if o:
             hold = saturated & self._anti_windup
             if hold.any():
+                w[:o] = x_next  # the output the next state would give, for the same inputs
+                u_next = np.multiply(self._m[0], w, out=self._product[0]).sum(axis=0)
                 beyond = u_free - u  # > 0: above the upper stop
-                hold &= (self._output(x_next, r, theta, q) - u_free) * beyond > 0.0
-                x_next[:, hold] = x[:, hold]  # the update would wind the state further into saturation
+                hold &= (u_next - u_free) * beyond > 0.0
+                x_next[:, hold] = self._x[:, hold]  # the update would wind the state further into saturation
             self._x = x_next
         return u
-

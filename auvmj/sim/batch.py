@@ -235,7 +235,9 @@ class _RolloutPhysics:
         self.previous = np.empty_like(self.state0)  # the state0 of the last call (double-buffered)
         self.state = np.empty((n, self.substeps, self.nstate))
         self.control = np.zeros((n, self.substeps, m.nu))
-        self.chunk_size = max(1, math.ceil(n / self.threads))  # one chunk per thread: least hand-over
+        # rollout's own chunking (n / (10 threads) episodes per job): on a shared machine the small jobs
+        # keep both threads busy when one is descheduled; one job per thread measured no faster here.
+        self.chunk_size = None
 
     def select(self, keep: np.ndarray) -> None:
         """Keep only the episodes where the boolean array ``keep`` is true."""
@@ -283,10 +285,12 @@ def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, 
     # The time every episode's state must show: MuJoCo adds the timestep to data.time at each step.
     times = np.add.accumulate(np.concatenate([[0.0], np.full(k_max * n, dt)]))
     bank = DiscreteControllerBank([e.controller for e in eps])
-    signals = {name: np.zeros((n_ep, k_max * n + 1)) for name in record}
+    # Recorded time-major (step, episode): each period writes contiguous rows, not one value per episode
+    # scattered across memory; each episode's column is copied out once at the end.
+    signals = {name: np.zeros((k_max * n + 1, n_ep)) for name in record}
     for name in record:
-        signals[name][:, 0] = physics.initial[:, idx[name]]
-    commands = np.zeros((n_ep, k_max))
+        signals[name][0] = physics.initial[:, idx[name]]
+    commands = np.zeros((k_max, n_ep))
     saturated = np.zeros(n_ep, dtype=bool)
     errors: dict[int, PhysicsError] = {}
     # Per live row (the episodes still in the batch, in order): position in eps, batch index, inputs.
@@ -303,7 +307,7 @@ def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, 
         reference = np.where(t >= switch_at, amplitude, 0.0)
         u = bank.step(reference, state0[:, i_theta], state0[:, i_q])
         saturated[live] |= bank.saturated
-        commands[live, k] = u
+        commands[k, live] = u
         physics.control[:, :, act] = u[:, None]
         if exogenous is not None:
             exogenous(indices, k, physics.control)
@@ -311,10 +315,13 @@ def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, 
         chunk = physics.state
         span = slice(k * n + 1, (k + 1) * n + 1)
         for name, col in cols.items():
-            signals[name][live, span] = chunk[:, :, col]
-        ok = (chunk[:, :, 0] == times[span]).all(axis=1) & np.isfinite(chunk).all(axis=(1, 2))
-        ok &= np.abs(physics.state0[:, i_q]) <= DIVERGED_PITCH_RATE
-        ok &= np.isfinite(u)
+            signals[name][span, live] = chunk[:, :, col].T
+        end = physics.state0
+        # A non-finite value stays non-finite or makes MuJoCo reset the data (seen in the time), so the
+        # end state's sum and the times of every step suffice; the command is checked on its own.
+        ok = np.isfinite(end.sum(axis=1) + u)
+        ok &= np.abs(end[:, i_q]) <= DIVERGED_PITCH_RATE
+        ok &= (chunk[:, :, 0] == times[span]).all(axis=1)
         for row in np.flatnonzero(~ok):
             e = positions[row]
             errors[int(eps[e].index)] = _divergence(eps[e], chunk[row], times[k * n: (k + 1) * n + 1],
@@ -335,11 +342,11 @@ def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, 
             continue
         steps = ep.control_steps * n
         sig = {"t": times[: steps + 1].copy()}
-        for name in RECORD_FIELDS[1:]:
+        for name in RECORD_FIELDS[1:] if keep_signals else ("theta", "delta_cmd"):
             if name == "delta_cmd":
-                sig[name] = np.append(np.repeat(commands[e, : ep.control_steps], n), commands[e, ep.control_steps - 1])
+                sig[name] = np.append(np.repeat(commands[: ep.control_steps, e], n), commands[ep.control_steps - 1, e])
             elif name in signals:
-                sig[name] = signals[name][e, : steps + 1].copy()
+                sig[name] = signals[name][: steps + 1, e].copy()
         c = ep.config
         metrics = signal_metrics(sig["t"], sig["theta"], amplitude=c.amplitude_rad, u=sig["delta_cmd"],
                                  t_step=c.step_time_s)
