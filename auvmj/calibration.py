@@ -39,11 +39,12 @@ sampling (0.5 % in a1 at 1 ms). The calibration therefore solves for the coeffic
 
 from __future__ import annotations
 
+import cmath
 import math
 from dataclasses import dataclass, fields
 
 import numpy as np
-import scipy.linalg
+import scipy.optimize
 
 from auvmj.errors import InputError
 from auvmj.identify import (
@@ -68,8 +69,13 @@ __all__ = [
     "CalibratedModel",
     "CalibrationParams",
     "build_model",
+    "TermError",
+    "continuous_a0_limit",
     "discrete_corrected_coefficients",
+    "follower_max_timestep_s",
+    "full_deflection_ratio",
     "max_holdable_pitch_rad",
+    "max_representable_a0",
     "solve_parameters",
 ]
 
@@ -174,51 +180,134 @@ def _sampled_pitch_model(a1: float, a0: float, gain: float, dt: float) -> tuple[
     return a_d, b_d
 
 
+def _corrected_a0(a1: float, a0: float, dt: float) -> float:
+    """The a0 of :func:`discrete_corrected_coefficients`, in closed form: trace(expm(A dt)) =
+    2 exp(-a1 dt / 2) cosh(sqrt(a1^2 / 4 - a0) dt) for A = [[0, 1], [-a0, -a1]]."""
+    if a0 == 0.0:
+        return 0.0  # exactly: a neutral hull stays neutral (the closed form leaves 1e-12 of rounding)
+    det = math.exp(-a1 * dt)
+    root = cmath.sqrt(a1 * a1 / 4.0 - a0) * dt
+    trace = 2.0 * math.exp(-a1 * dt / 2.0) * cmath.cosh(root).real
+    return (1.0 + det - trace) / (det * dt * dt)
+
+
 def discrete_corrected_coefficients(plant: PitchPlant, dt: float) -> PitchCoefficients:
     """(b, a1, a0) whose MuJoCo step has the poles and DC gain of ``plant`` sampled with a zero-order hold."""
-    exact = scipy.linalg.expm(np.array([[0.0, 1.0], [-plant.a0, -plant.a1]]) * dt)
-    det, trace = math.exp(-plant.a1 * dt), float(np.trace(exact))
-    a1 = (1.0 / det - 1.0) / dt
-    a0 = (1.0 + det - trace) / (det * dt * dt)
+    a1 = (math.exp(plant.a1 * dt) - 1.0) / dt  # det of the one-step map = exp(-a1 dt)
+    a0 = _corrected_a0(plant.a1, plant.a0, dt)
     unit = continuous_pitch_coefficients(*_sampled_pitch_model(a1, a0, 1.0, dt), dt)
     b = plant.b / unit.b
     return PitchCoefficients(b=b, a1=a1, a0=a0, b1=0.0)
 
 
-def _check_plant(plant: PitchPlant) -> None:
+class TermError(InputError):
+    """A calibration input out of range; ``term`` names it (``b``, ``a1``, ``a0``, ``timestep``)."""
+
+    def __init__(self, term: str, message: str) -> None:
+        super().__init__(message)
+        self.term = term
+
+
+# |b| (1/s^2 per rad) the file resolves: the stern plane's token inertia couples about 7e-7 1/s^2 per rad
+# of hinge motion into the pitch (measured, 4.0.1), so |b| >= 1e-3 keeps that below 0.1 % of b.
+MIN_ABS_B = 1e-3
+# Above this the stern plane alone would spin the hull at thousands of rad/s: not a vehicle.
+MAX_ABS_B = 1e6
+# The timestep must resolve the plant's damping: a1 dt at most this (the discrete correction of a1 is
+# then (exp(0.2) - 1) / 0.2 = 1.107, 11 %; beyond it exp(a1 dt) soon overflows).
+MAX_A1_TIMES_DT = 0.2
+MAX_TIMESTEP_S = 0.01  # the realistic servo's 50 ms lag keeps at least 5 steps
+
+
+def _check_plant(plant: PitchPlant, vehicle: VehicleDescription, timestep: float) -> None:
     if plant.b == 0.0:
-        raise InputError("b = 0: the stern plane would have no effect on pitch, so nothing can be calibrated")
-    if plant.a1 < 0.0:
-        raise InputError(
-            f"a1 = {plant.a1:g} 1/s < 0 would need negative pitch damping D = a1 J; the hull's damping must be >= 0"
+        raise TermError("b", "b = 0: the stern plane would have no effect on pitch, so nothing can be calibrated")
+    if not MIN_ABS_B <= abs(plant.b) <= MAX_ABS_B:
+        raise TermError(
+            "b", f"b = {plant.b:g} 1/s^2 per rad is outside what the model resolves: |b| must be in"
+            f" [{MIN_ABS_B:g}, {MAX_ABS_B:g}]"
         )
+    if plant.a1 < 0.0:
+        raise TermError(
+            "a1", f"a1 = {plant.a1:g} 1/s < 0 would need negative pitch damping D = a1 J; the hull's damping must be >= 0"
+        )
+    if plant.a1 * timestep > MAX_A1_TIMES_DT:
+        raise TermError(
+            "a1", f"a1 = {plant.a1:g} 1/s is faster than a {timestep * 1e3:g} ms timestep resolves: a1 must be in"
+            f" [0, {MAX_A1_TIMES_DT / timestep:g}] 1/s ({MAX_A1_TIMES_DT:g} / timestep; a shorter timestep allows more)"
+        )
+    limit = max_representable_a0(plant.a1, vehicle, timestep, sign=math.copysign(1.0, plant.a0))
+    if abs(plant.a0) > abs(limit):
+        low, high = (_round_toward_zero(max_representable_a0(plant.a1, vehicle, timestep, sign=x), 4)
+                     for x in (-1.0, 1.0))
+        raise TermError(
+            "a0", f"a0 = {plant.a0:g} 1/s^2 needs the centre of gravity further than the hull radius"
+            f" ({vehicle.hull_radius_m:g} m) from the centre of buoyancy: a0 must be in [{low:.4g}, {high:.4g}] 1/s^2"
+            f" for a1 = {plant.a1:g} 1/s at a {timestep * 1e3:g} ms timestep"
+        )
+
+
+def _round_toward_zero(x: float, digits: int) -> float:
+    """``x`` cut (not rounded) to ``digits`` significant digits, so that the printed limit is accepted."""
+    if x == 0.0:
+        return 0.0
+    scale = 10.0 ** (digits - 1 - math.floor(math.log10(abs(x))))
+    return math.trunc(x * scale) / scale
+
+
+def _hull_terms(vehicle: VehicleDescription) -> tuple[float, float, float, float]:
+    """(hull body mass, balance offset x, c0, q) of a0 (c0 + q BG^2) = M g BG (SI units)."""
+    total = vehicle.mass_kg
+    hull_mass = total - TOKEN_MASS_KG
+    hinge_x = vehicle.stern_plane.hinge_x_m
+    balance_x = -TOKEN_MASS_KG * hinge_x / hull_mass  # puts the joint centre of gravity under the hinge
+    c0 = (vehicle.rigid_inertia_cg_kg_m2[1] + hull_mass * balance_x**2 + TOKEN_INERTIA_KG_M2
+          + TOKEN_MASS_KG * hinge_x**2 + vehicle.added_pitch_inertia_kg_m2)
+    return hull_mass, balance_x, c0, total * total / hull_mass
+
+
+def continuous_a0_limit(vehicle: VehicleDescription = DEFAULT_VEHICLE) -> float:
+    """The |a0| (1/s^2) that puts the centre of gravity on the hull's skin: M g r / (c0 + q r^2)."""
+    _, _, c0, q = _hull_terms(vehicle)
+    r = vehicle.hull_radius_m
+    return vehicle.mass_kg * vehicle.gravity_m_s2 * r / (c0 + q * r * r)
+
+
+def max_representable_a0(
+    a1: float, vehicle: VehicleDescription = DEFAULT_VEHICLE, timestep: float = DEFAULT_TIMESTEP_S, sign: float = 1.0
+) -> float:
+    """The plant a0 of sign ``sign`` whose discrete-corrected a0 puts the centre of gravity on the skin.
+
+    The file realises the discrete-corrected coefficients (:func:`discrete_corrected_coefficients`),
+    whose a0 is O(a1 dt) above the plant's, so the plant's limit sits a little below
+    :func:`continuous_a0_limit` and depends on a1 and the timestep. The one number every message,
+    the README and the model card state.
+    """
+    target = math.copysign(continuous_a0_limit(vehicle), sign)
+
+    def excess(a0: float) -> float:
+        return _corrected_a0(a1, a0, timestep) - target
+
+    return float(scipy.optimize.brentq(excess, 0.0, 2.0 * target, xtol=1e-13, rtol=1e-14))
 
 
 def _solve_bg(a0: float, vehicle: VehicleDescription, hull_mass: float, c0: float, plant_a0: float) -> float:
-    """BG from a0 (C0 + q BG^2) = M g BG, the root nearest zero; |BG| must stay inside the hull.
-
-    ``a0`` is the discrete-corrected coefficient; ``plant_a0`` the user's, for the message.
-    """
-    total, g, radius = vehicle.mass_kg, vehicle.gravity_m_s2, vehicle.hull_radius_m
+    """BG from a0 (C0 + q BG^2) = M g BG, the root nearest zero (``a0``: discrete-corrected, checked;
+    ``plant_a0``: the user's, for the message)."""
+    total, g = vehicle.mass_kg, vehicle.gravity_m_s2
     q = total * total / hull_mass
-    # The a0 that puts the centre of gravity on the hull's skin: the largest this hull represents.
-    a0_limit = total * g * radius / (c0 + q * radius * radius)
-    disc = (total * g) ** 2 - 4.0 * a0 * a0 * q * c0
-    if disc < 0.0 or abs(a0) > a0_limit * (1.0 + 1e-12):
-        a0_limit *= plant_a0 / a0  # back to the plant's (uncorrected) terms, a ~dt relative shift
-        raise InputError(
-            f"a0 = {plant_a0:g} 1/s^2 needs the centre of gravity further than the hull radius ({radius:g} m) from the"
-            f" centre of buoyancy; this vehicle's weight can give at most |a0| = {a0_limit:.4g} 1/s^2"
-        )
+    disc = max(0.0, (total * g) ** 2 - 4.0 * a0 * a0 * q * c0)
     bg = 2.0 * a0 * c0 / (total * g + math.sqrt(disc))
     if 0.0 < abs(bg) < MIN_RESOLVED_BG_M:
         smallest = plant_a0 * MIN_RESOLVED_BG_M / abs(bg)
-        raise InputError(
-            f"a0 = {plant_a0:g} 1/s^2 needs the centre of gravity only {abs(bg):.2g} m from the centre of buoyancy;"
-            f" MuJoCo's gravity does not resolve offsets below {MIN_RESOLVED_BG_M:g} m:"
+        raise TermError(
+            "a0", f"a0 = {plant_a0:g} 1/s^2 needs the centre of gravity only {abs(bg):.2g} m from the centre of"
+            f" buoyancy; MuJoCo's gravity does not resolve offsets below {MIN_RESOLVED_BG_M:g} m:"
             f" use a0 = 0 or |a0| >= {abs(smallest):.2g} 1/s^2"
         )
-    return bg
+    # The plant was checked against max_representable_a0; rounding may leave BG 1 ulp past the skin.
+    radius = vehicle.hull_radius_m
+    return max(-radius, min(radius, bg))
 
 
 def _follower_gains(armature: float, dt: float) -> tuple[float, float]:
@@ -233,6 +322,34 @@ def _follower_gains(armature: float, dt: float) -> tuple[float, float]:
     return g * armature / (r * dt * dt), armature * (1.0 / r - 1.0) / dt
 
 
+def follower_max_timestep_s(
+    params: CalibrationParams | None = None, *, stiffness: float = 0.0, damping: float = 0.0, armature: float = 0.0
+) -> float:
+    """Longest timestep (s) at which the stern-plane hinge's spring-damper is stable in MuJoCo's step.
+
+    The implicitfast step of the hinge (see :func:`_follower_gains`) has characteristic polynomial
+    z^2 - (1 - g + r) z + r, r = A / (A + dt d), g = dt^2 k / (A + dt d); by Jury's test it is stable
+    while g < 2 (1 + r), i.e. k dt^2 - 2 d dt - 4 A < 0: dt < (d + sqrt(d^2 + 4 k A)) / k. Give the
+    ``params`` of a calibration, or the hinge's stiffness k, damping d and armature A of a model.
+    The follower is designed at the file's own timestep (discrete poles 0.5, 0.1), so this is how far
+    a hand-edited timestep can go before the plane's hinge diverges: 4.3 ms for the 1 ms file.
+    """
+    if params is not None:
+        stiffness, damping, armature = params.hinge_stiffness, params.hinge_damping, params.hinge_armature_kg_m2
+    if stiffness <= 0.0:
+        return math.inf
+    return (damping + math.sqrt(damping * damping + 4.0 * stiffness * armature)) / stiffness
+
+
+def full_deflection_ratio(plant: PitchPlant, vehicle: VehicleDescription = DEFAULT_VEHICLE) -> float:
+    """|b / a0| delta_max: the plane's full moment over the largest restoring moment (inf for a0 = 0).
+
+    Beyond 1 no attitude balances full deflection: held there, the hull loops instead of settling.
+    """
+    moment = abs(plant.b) * vehicle.servo.deflection_limit_rad
+    return moment / abs(plant.a0) if plant.a0 else math.inf
+
+
 def solve_parameters(
     plant: PitchPlant = PAPER_PLANT,
     vehicle: VehicleDescription = DEFAULT_VEHICLE,
@@ -242,18 +359,15 @@ def solve_parameters(
     """The MJCF parameters that make ``vehicle`` pitch like ``plant`` (raises InputError if it cannot)."""
     if mode not in MODES:
         raise InputError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
-    if not (isinstance(timestep, (int, float)) and math.isfinite(timestep) and 0.0 < timestep <= 0.01):
-        raise InputError(f"timestep must be in (0, 0.01] s, got {timestep!r}")
-    _check_plant(plant)
+    if not (isinstance(timestep, (int, float)) and math.isfinite(timestep) and 0.0 < timestep <= MAX_TIMESTEP_S):
+        raise TermError("timestep", f"timestep must be in (0, {MAX_TIMESTEP_S:g}] s, got {timestep!r}")
+    _check_plant(plant, vehicle, timestep)
     coefficients = discrete_corrected_coefficients(plant, timestep)
 
     total = vehicle.mass_kg
-    hull_mass = total - TOKEN_MASS_KG
-    hinge_x = vehicle.stern_plane.hinge_x_m
-    balance_x = -TOKEN_MASS_KG * hinge_x / hull_mass  # puts the joint centre of gravity under the hinge
     inertia = vehicle.rigid_inertia_cg_kg_m2
     armature = vehicle.added_pitch_inertia_kg_m2
-    c0 = inertia[1] + hull_mass * balance_x**2 + TOKEN_INERTIA_KG_M2 + TOKEN_MASS_KG * hinge_x**2 + armature
+    hull_mass, balance_x, c0, _ = _hull_terms(vehicle)
     bg = _solve_bg(coefficients.a0, vehicle, hull_mass, c0, plant.a0)
     hull_z = bg * total / hull_mass
     j = c0 + hull_mass * hull_z**2
@@ -303,7 +417,7 @@ def max_holdable_pitch_rad(
         plant, vehicle = plant.plant, plant.vehicle
     if plant.a0 == 0.0:
         raise InputError("a0 = 0: a neutrally stable hull holds any pitch, so there is no largest one")
-    x = abs(plant.b / plant.a0) * vehicle.servo.deflection_limit_rad
+    x = full_deflection_ratio(plant, vehicle)
     return math.asin(min(1.0, x)) if physical else x
 
 

@@ -169,7 +169,7 @@ def test_neutral_hull_a0_zero_is_representable(mode):
     [
         (PitchPlant(0.0, 10.6, 14.8), ["b = 0", "no effect"]),
         (PitchPlant(-1.7, -1.0, 14.8), ["a1 = -1", "negative pitch damping"]),
-        (PitchPlant(-1.7, 10.6, 40.0), ["a0 = 40", "hull radius", "at most"]),
+        (PitchPlant(-1.7, 10.6, 40.0), ["a0 = 40", "hull radius", "a0 must be in [-18.42, 18.42]"]),
         (PitchPlant(-1.7, 10.6, -40.0), ["a0 = -40", "hull radius"]),
         (PitchPlant(-1.7, 10.6, 1e-4), ["a0 = 0.0001", "does not resolve", "use a0 = 0"]),
     ],
@@ -214,6 +214,13 @@ def test_cli_complex_pole_plant_in_realistic_mode(tmp_path, capsys):
     ("args", "message"),
     [
         (["--num", "0"], "b = 0"),
+        (["--den", "1", "1e6", "14.8"], "--den: a1 = 1e+06 1/s is faster than a 1 ms timestep resolves: a1 must be in [0, 200]"),
+        (["--den", "1", "10.6", "1e300"], "--den: a0 = 1e+300 1/s^2 needs the centre of gravity further than the hull"),
+        (["--num=-5e-324"], "--num: b = -4.94066e-324 1/s^2 per rad is outside what the model resolves: |b| must be in"),
+        (["--num", "1e300"], "|b| must be in [0.001, 1e+06]"),
+        (["--timestep", "0.02"], "--timestep: timestep must be in (0, 0.01] s"),
+        (["--timestep=-1e-3"], "--timestep: timestep must be in (0, 0.01] s"),
+        (["--den", "1", "100", "14.8", "--timestep", "0.005"], "a1 must be in [0, 40] 1/s"),
         (["--den", "2", "21.2", "29.6"], "--den must start with 1"),
         (["--den", "1", "10.6"], "--den takes 3 numbers"),
         (["--num", "nan"], "--num must be finite"),
@@ -224,3 +231,64 @@ def test_cli_bad_input_is_one_line_error(tmp_path, capsys, args, message):
     assert cli.main(["calibrate", "--out", str(tmp_path / "x.xml"), *args]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and "\n" not in err
+
+
+# --- the limits the messages state are the ones the code applies -----------------------------------
+
+
+def test_the_a0_limit_is_one_number_accepted_as_printed_and_stated_in_the_docs():
+    from pathlib import Path
+
+    from auvmj.calibration import continuous_a0_limit, max_representable_a0
+
+    limit = max_representable_a0(PAPER_PLANT.a1)
+    printed = f"{math.floor(limit * 100) / 100:.4g}"  # what the message prints: cut, not rounded
+    with pytest.raises(InputError, match=rf"a0 must be in \[-{printed}, {printed}\]") as first:
+        build_model(PitchPlant(-1.7, 10.6, 1e6))
+    with pytest.raises(InputError) as second:
+        build_model(PitchPlant(-1.7, 10.6, 20.04))
+    assert str(first.value).split(": a0 must")[1] == str(second.value).split(": a0 must")[1]  # the same limit
+    edge = build_model(PitchPlant(-1.7, 10.6, float(printed)))  # the printed limit itself is accepted
+    assert edge.params.bg_m <= DEFAULT_VEHICLE.hull_radius_m
+    assert edge.params.bg_m == pytest.approx(DEFAULT_VEHICLE.hull_radius_m, rel=1e-3)  # on the skin
+    with pytest.raises(InputError):
+        build_model(PitchPlant(-1.7, 10.6, limit * (1 + 1e-9)))
+    # As dt -> 0 the limit tends to the continuous one; at 1 ms the discrete correction lowers it.
+    assert max_representable_a0(PAPER_PLANT.a1, timestep=1e-5) == pytest.approx(continuous_a0_limit(), rel=1e-4)
+    continuous = f"{continuous_a0_limit():.4g}"
+    root = Path(__file__).resolve().parents[1]
+    for doc in (root / "README.md", root / "models" / "auv_pitch" / "README.md"):
+        text = doc.read_text()
+        assert f"{printed} 1/s^2" in text and f"{continuous} 1/s^2" in text, doc
+        assert "18.5 1/s^2" not in text, doc
+
+
+def test_b_range_ends_pass_the_check():
+    from auvmj.calibration import MAX_ABS_B, MIN_ABS_B
+
+    for b in (-MIN_ABS_B, MAX_ABS_B):
+        assert compare_with_plant(_compiled(PitchPlant(b, 10.6, 14.8), "ideal"), PitchPlant(b, 10.6, 14.8)).max_rel_error < 1e-3
+
+
+def test_a_plant_whose_full_deflection_overpowers_the_restoring_moment_is_calibrated_with_a_warning(tmp_path, capsys):
+    args = ["calibrate", "--num", "-40", "--den", "1", "10.6", "14.8", "--json", "--out", str(tmp_path / "loop.xml")]
+    assert cli.main(args) == 0
+    captured = capsys.readouterr()
+    result = json.loads(captured.out)
+    assert result["full_deflection"]["loops"] is True
+    assert result["full_deflection"]["ratio"] == pytest.approx(40.0 / 14.8 * math.radians(25.0))
+    warning = captured.err.strip()
+    assert warning.startswith("auvmj calibrate: warning: |b/a0| delta_max = 1.18 > 1") and "\n" not in warning
+    # The paper's plant does not loop, and says how much pitch full deflection holds.
+    assert cli.main(["calibrate", "--json", "--out", str(tmp_path / "paper.xml")]) == 0
+    paper = json.loads(capsys.readouterr().out)["full_deflection"]
+    assert paper["loops"] is False and paper["max_holdable_pitch_rad"] == pytest.approx(max_holdable_pitch_rad())
+
+
+def test_cli_timestep_writes_a_file_for_that_step(tmp_path, capsys):
+    out = tmp_path / "five.xml"
+    assert cli.main(["calibrate", "--timestep", "0.005", "--mode", "realistic", "--json", "--out", str(out)]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["timestep_s"] == 0.005 and result["passed"] is True
+    assert mujoco.MjModel.from_xml_path(str(out)).opt.timestep == 0.005
+    assert result["max_stable_timestep_s"] == pytest.approx(5 * 4.325e-3, rel=1e-3)  # the follower scales with dt

@@ -192,3 +192,66 @@ def test_the_realistic_servo_is_a_rate_limited_setpoint_then_the_lag_as_the_card
     readme = (MODEL_DIR.parents[1] / "README.md").read_text()
     assert f"53.9 ms for a 0.01 rad step, {measured[-1]:.1f} ms for a full 25 deg step" in readme
     assert f"{measured[0]:.1f}" == "53.9"
+
+
+def _hinge_grows(xml: str, seconds: float = 1.0) -> bool:
+    """Whether the hinge's motion after a small command step grows (unstable) or MuJoCo warns."""
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    d.ctrl[0] = 0.01
+    for _ in range(round(seconds / m.opt.timestep)):
+        mujoco.mj_step(m, d)
+        if any(w.number for w in d.warning) or abs(d.qpos[1]) > 0.1:
+            return True
+    return False
+
+
+def _with_timestep(xml: str, dt: float) -> str:
+    import re
+
+    return re.sub(r'timestep="[^"]+"', f'timestep="{dt!r}"', xml, count=1)
+
+
+def test_the_hinge_follower_is_stable_exactly_up_to_the_computed_timestep():
+    from auvmj.calibration import follower_max_timestep_s
+
+    calibrated = build_model()
+    limit = follower_max_timestep_s(calibrated.params)
+    assert limit == pytest.approx(4.325e-3, rel=1e-3)  # physics-facts.md: "above about 4.3 ms"
+    assert not _hinge_grows(_with_timestep(calibrated.xml, 0.98 * limit))
+    assert _hinge_grows(_with_timestep(calibrated.xml, 1.02 * limit))
+    card = (MODEL_DIR / "README.md").read_text()
+    assert f"stable up to {limit * 1e3:.3g} ms" in card
+
+
+def test_a_hand_edited_5_ms_file_is_refused_and_the_loop_would_stop_on_its_warnings():
+    from auvmj.errors import InputError, PhysicsError
+    from auvmj.sim.environment import make_physics
+    from auvmj.sim.physics import PitchPhysics
+
+    edited = _with_timestep((MODEL_DIR / "auv_pitch.xml").read_text(), 0.005)
+    with pytest.raises(InputError, match=r"timestep 5 ms is past the 4\.32 ms .*auvmj calibrate --timestep 0\.005"):
+        make_physics(edited)
+    # Past the refusal, the loop's own check: MuJoCo resets the state on BADQACC, and the step stops.
+    physics = PitchPhysics.from_xml_string(edited)
+    physics.data.ctrl[0] = 0.01
+    with pytest.raises(PhysicsError, match=r"diverged in the 20 physics step\(s\) after t = 0\.\d+ s: MuJoCo warning"
+                                           r" mjWARN_BADQACC .*before them theta = "):
+        for _ in range(50):
+            physics.step(20)
+
+
+@pytest.mark.parametrize("mode", ["ideal", "realistic"])
+def test_a_file_calibrated_for_5_ms_runs_the_loop_cleanly(mode):
+    from auvmj.identify import compare_with_plant
+    from auvmj.plant import PAPER_PLANT
+    from auvmj.sim.environment import make_environment
+
+    calibrated = build_model(mode=mode, timestep=0.005)
+    found = compare_with_plant(mujoco.MjModel.from_xml_string(calibrated.xml), PAPER_PLANT)
+    assert found.max_rel_error < 1e-5
+    env = make_environment(calibrated.xml, amplitude_rad=0.01, duration_s=2.0, mode=mode, control_rate_hz=100.0)
+    env.reset()
+    while not env.step(np.array([0.05])).last():
+        pass
+    assert env.physics.stern_plane_angle() == pytest.approx(0.05, abs=1e-6)

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
+import math
 import sys
+import warnings
 
-from auvmj.commands._common import add_plant_arguments, plant_from_arguments
+from auvmj.commands._common import add_plant_arguments, plant_from_arguments, print_json
+from auvmj.plausibility import report_lines
 
 NAME = "calibrate"
 HELP = (
@@ -24,10 +26,22 @@ def register(parser: argparse.ArgumentParser) -> None:
     add_plant_arguments(parser)
     parser.add_argument("--out", default="auv_pitch.xml", help="where to write the MJCF (default: %(default)s)")
     parser.add_argument("--mode", choices=("ideal", "realistic"), default="ideal", help="default: %(default)s")
+    parser.add_argument(
+        "--timestep", type=str, default=None, metavar="S",
+        help="physics timestep the file is calibrated for, s (default: 0.001; at most 0.01)",
+    )
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
-def _report(result: dict, params) -> str:
+def _full_deflection(plant, vehicle) -> dict:
+    from auvmj.calibration import full_deflection_ratio
+
+    ratio = full_deflection_ratio(plant, vehicle)
+    loops = ratio > 1.0
+    return {"ratio": ratio, "loops": loops, "max_holdable_pitch_rad": math.asin(min(1.0, ratio))}
+
+
+def _report(result: dict, params, plausibility) -> str:
     t, i = result["target"], result["identified"]
     lines = [
         f"wrote {result['mjcf']} (mode {result['mode']}, timestep {params.timestep * 1e3:g} ms)",
@@ -46,8 +60,17 @@ def _report(result: dict, params) -> str:
         f"  hull: BG = {params.bg_m * 1e3:.4g} mm, pitch inertia {params.pitch_inertia_kg_m2:.4g} kg m^2"
         f" (added {params.pitch_armature_kg_m2:.4g}), damping {params.pitch_damping_nms_per_rad:.4g} N m s/rad,"
         f" stern-plane moment {params.moment_gain_nm_per_rad:.4g} N m/rad",
-        "  check: " + ("passed" if result["passed"] else "FAILED"),
+        f"  valid timesteps: calibrated for {params.timestep * 1e3:g} ms; its stern-plane hinge is stable up to"
+        f" {result['max_stable_timestep_s'] * 1e3:.3g} ms",
     ]
+    full = result["full_deflection"]
+    lines.append(
+        f"  full deflection: |b/a0| delta_max = {full['ratio']:.3g}"
+        + (" > 1: the plane overpowers the restoring moment and the hull loops" if full["loops"] else
+           f": holds at most {math.degrees(full['max_holdable_pitch_rad']):.3g} deg of pitch")
+    )
+    lines += report_lines(plausibility)
+    lines.append("  check: " + ("passed" if result["passed"] else "FAILED"))
     return "\n".join(lines)
 
 
@@ -56,12 +79,27 @@ def run(args: argparse.Namespace) -> int:
 
     import mujoco
 
-    from auvmj.calibration import build_model
-    from auvmj.errors import PhysicsError
+    from auvmj.calibration import DEFAULT_TIMESTEP_S, TermError, build_model, follower_max_timestep_s
+    from auvmj.errors import AuvmjWarning, InputError, PhysicsError
     from auvmj.identify import compare_with_plant
+    from auvmj.plant import require_finite
+    from auvmj.plausibility import plausibility_report
 
     plant = plant_from_arguments(args)
-    calibrated = build_model(plant, mode=args.mode)
+    timestep = DEFAULT_TIMESTEP_S if args.timestep is None else require_finite("--timestep", args.timestep)
+    try:
+        calibrated = build_model(plant, mode=args.mode, timestep=timestep)
+    except TermError as exc:
+        flag = {"b": "--num", "a1": "--den", "a0": "--den", "timestep": "--timestep"}[exc.term]
+        raise InputError(f"{flag}: {exc}") from None
+    full = _full_deflection(plant, calibrated.vehicle)
+    if full["loops"]:
+        warnings.warn(
+            f"|b/a0| delta_max = {full['ratio']:.3g} > 1: at full deflection the stern plane overpowers the"
+            " restoring moment and the hull loops instead of settling (calibrated anyway: a real vehicle can be so)",
+            AuvmjWarning, stacklevel=2,
+        )
+    plausibility = plausibility_report(calibrated.params, calibrated.vehicle)
     out = Path(args.out)
     try:
         out.write_text(calibrated.xml)
@@ -85,9 +123,16 @@ def run(args: argparse.Namespace) -> int:
         "identified": {"b": c.b, "a1": c.a1, "a0": c.a0},
         "max_rel_error": found.max_rel_error,
         "frequency_response": frequency,
+        "timestep_s": calibrated.timestep,
+        "max_stable_timestep_s": follower_max_timestep_s(calibrated.params),
+        "full_deflection": full,
+        "plausibility": [t.as_dict() for t in plausibility],
         "passed": passed,
     }
-    print(json.dumps(result) if args.json else _report(result, calibrated.params))
+    if args.json:
+        print_json(result)
+    else:
+        print(_report(result, calibrated.params, plausibility))
     if not passed:
         print(f"auvmj {NAME}: error: the written model misses its tolerances (see above)", file=sys.stderr)
     return 0 if passed else 1

@@ -10,7 +10,7 @@ from dm_control.rl import control as dm_control_rl
 
 from auvmj.calibration import MODES
 from auvmj.errors import InputError
-from auvmj.sim.physics import PitchPhysics, with_sensor_history
+from auvmj.sim.physics import PitchPhysics, check_timestep, with_sensor_history
 from auvmj.sim.task import PitchStep
 
 # A real vehicle's autopilot runs at tens to a hundred hertz; 100 Hz is the common top of that range.
@@ -44,10 +44,15 @@ def substeps(control_rate_hz: float, physics_timestep: float) -> int:
 
 
 def make_physics(xml: str, *, record_substeps: int | None = None) -> PitchPhysics:
-    """The model as a :class:`PitchPhysics`; with ``record_substeps``, ready for a :class:`Recorder`."""
+    """The model as a :class:`PitchPhysics`; with ``record_substeps``, ready for a :class:`Recorder`.
+
+    A model whose timestep its stern-plane hinge cannot take is refused (:func:`check_timestep`)."""
     if record_substeps is None:
-        return PitchPhysics.from_xml_string(xml)
-    return PitchPhysics.from_model(wrapper.MjModel(with_sensor_history(xml, record_substeps)))
+        physics = PitchPhysics.from_xml_string(xml)
+    else:
+        physics = PitchPhysics.from_model(wrapper.MjModel(with_sensor_history(xml, record_substeps)))
+    check_timestep(physics.model.ptr)
+    return physics
 
 
 def make_environment(

@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 from dm_control import mujoco as dm_mujoco
 
-from auvmj.errors import PhysicsError
+from auvmj.errors import InputError, PhysicsError
 
 PITCH_JOINT = "pitch"
 HINGE_JOINT = "stern_plane_hinge"
@@ -38,6 +38,27 @@ def with_sensor_history(xml: str, samples: int) -> mujoco.MjModel:
         if sensor.name in SENSORS:
             sensor.nsample = int(samples)
     return spec.compile()
+
+
+def check_timestep(model: mujoco.MjModel) -> None:
+    """Refuse a model whose timestep is past the stability limit of its stern-plane hinge follower.
+
+    A hand-edited ``timestep`` keeps the hinge's spring and damper designed for another step; past
+    :func:`auvmj.calibration.follower_max_timestep_s` (4.3 ms for the 1 ms file) the hinge diverges and
+    MuJoCo resets the state on BADQACC warnings.
+    """
+    from auvmj.calibration import follower_max_timestep_s
+
+    joint = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, HINGE_JOINT)
+    dof = int(model.jnt_dofadr[joint])
+    limit = follower_max_timestep_s(stiffness=float(model.jnt_stiffness[joint]), damping=float(model.dof_damping[dof]),
+                                    armature=float(model.dof_armature[dof]))
+    dt = float(model.opt.timestep)
+    if dt >= limit:
+        raise InputError(
+            f"the model's timestep {dt * 1e3:g} ms is past the {limit * 1e3:.3g} ms up to which its stern-plane hinge"
+            f" is stable: write a model for it with `auvmj calibrate --timestep {dt:g}`"
+        )
 
 
 class Recorder:
@@ -139,6 +160,7 @@ class PitchPhysics(dm_mujoco.Physics):
             if rec.count >= rec.ctrl.size:
                 raise PhysicsError("recorder full: the episode ran longer than it was sized for")
             rec.ctrl[rec.count] = d.ctrl[self._actuator]
+        t0, state = d.time, self.describe_state()
         mujoco.mj_step2(m, d)
         if nstep > 1:
             mujoco.mj_step(m, d, nstep - 1)
@@ -147,14 +169,19 @@ class PitchPhysics(dm_mujoco.Physics):
             rec.history[rec.count] = d.history
             rec.count += 1
         q, theta = d.qvel[self._qvel_pitch], d.qpos[self._qpos_pitch]
-        if self._warning_counts.any() or not abs(q) <= DIVERGED_PITCH_RATE or not math.isfinite(theta):
-            why = self._warning_text()
-            raise PhysicsError(f"simulation diverged at t = {d.time:.4f} s: {why}{self.describe_state()}")
+        if self._warning_counts.any():
+            # A warning (BADQACC resets the state and its clock) means the state after it is not the run's.
+            raise PhysicsError(
+                f"simulation diverged in the {nstep} physics step(s) after t = {t0:.4f} s: {self._warning_text()}"
+                f" (MuJoCo may have reset the state); before them {state}"
+            )
+        if not abs(q) <= DIVERGED_PITCH_RATE or not math.isfinite(theta):
+            raise PhysicsError(f"simulation diverged at t = {d.time:.4f} s: {self.describe_state()}")
 
     def _warning_text(self) -> str:
         names = [name for name, w in mujoco.mjtWarning.__members__.items()
                  if int(w) < len(self._warning_counts) and self._warning_counts[int(w)]]
-        return f"MuJoCo warning {', '.join(names)}; " if names else ""
+        return f"MuJoCo warning {', '.join(names)}"
 
     def describe_state(self) -> str:
         d = self.data.ptr
