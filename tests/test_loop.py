@@ -201,3 +201,26 @@ def test_run_cli_json(capsys):
     assert out["metrics"]["steady_state_error"] == pytest.approx(1.0308, abs=2e-4)
     assert main(["run", "--controller", "nope"]) == 2
     assert "unknown controller id 'nope'" in capsys.readouterr().err
+
+
+def test_the_readme_viewing_example_does_what_the_readme_says():
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    command = "auvmj run --controller i_1st --amplitude-deg 2.5 --step-time 1 --duration 15 --mode realistic"
+    assert command in readme
+    episode = run_episode(EpisodeConfig(make("i_1st"), math.radians(2.5), step_time_s=1.0, duration_s=15.0,
+                                        mode="realistic"))
+    m, s = episode.metrics, episode.signals
+    limit = math.radians(25.0)
+    saturated = s["t"][np.abs(s["delta_cmd"]) >= limit - 1e-12]
+    sentence = re.search(r"stays until t = ([\d.]+) s, .* without overshoot and settles ([\d.]+) s after the step,"
+                         r" and the plane eases back to the ([\d.]+) deg", readme.replace("\n", " "))
+    assert sentence, "the viewing example's description is missing"
+    until, settles, holds = (float(x) for x in sentence.groups())
+    assert saturated.min() >= 1.0 and round(saturated.max(), 1) == until
+    assert np.max(s["delta"]) <= 1e-9 and np.min(s["delta"]) >= -limit - 1e-9  # trailing edge up, within the stop
+    assert m.overshoot_pct < 0.05 and m.settled and round(m.settling_time_s, 2) == settles
+    assert round(-math.degrees(s["delta"][-1]), 1) == holds
+    assert math.radians(2.5) < 0.05014  # below the largest holdable pitch, 2.87 deg

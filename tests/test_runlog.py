@@ -462,6 +462,30 @@ def test_layout_file_shows_the_logged_topics_with_known_panel_settings():
     assert sorted(plotted) == ["delta", "delta_cmd", "theta", "theta_ref"]
 
 
+def test_layout_does_not_rely_on_what_open_source_viewers_ignore():
+    """Lichtblick 1.10 and Foxglove Studio 1.48 ignore lineStyle and the axis labels, and draw frame
+    labels 0.2 m tall by default (wider than the 0.7 m hull): distinct colours, units in the series
+    labels, small labels, and world (which shares the hull's origin) not drawn over hull."""
+    import foxglove.layouts as fl
+
+    panels = json.loads(LAYOUT.read_text())["configById"]
+    (three,) = [cfg for pid, cfg in panels.items() if pid.startswith("3D!")]
+    frames = three["scene"]["transforms"]
+    assert set(frames) <= _panel_keys(fl.BaseRendererTransforms)
+    assert frames["labelSize"] <= 0.05  # m, against the 0.05 m chord and the 0.19 m hull diameter
+    assert set(three["transforms"]) == {"frame:world"} and three["transforms"]["frame:world"]["visible"] is False
+    assert set(three["transforms"]["frame:world"]) <= _panel_keys(fl.BaseRendererLayerSettingsTransform)
+    colours = []
+    for pid, cfg in panels.items():
+        if not pid.startswith("Plot!"):
+            continue
+        assert not {"xAxisLabel", "yAxisLabel"} & set(cfg), pid
+        for series in cfg["paths"]:
+            assert "lineStyle" not in series and series["label"].endswith("(rad)"), series
+            colours.append(series["color"])
+    assert len(set(colours)) == len(colours) == 4
+
+
 # --- auvmj replay -----------------------------------------------------------------------------
 
 
