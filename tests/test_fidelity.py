@@ -73,3 +73,41 @@ def test_the_main_job_passes_end_to_end(tmp_path, capsys):
     assert report.count(" ok") == 5 and "OUT OF TOLERANCE" not in report
     assert "servo lag and rate limit" in report
     assert len(list(tmp_path.glob("*.mcap"))) == 10
+
+
+def test_the_readme_paragraph_on_what_fidelity_shows_is_what_it_computes():
+    from pathlib import Path
+
+    text = " ".join((Path(__file__).resolve().parents[1] / "README.md").read_text().split())
+    start = text.index("What it shows for the paper's gains:")
+    claim = text[start : text.index("Run `auvmj fidelity` for the figures", start)]
+    rows = {(r.id, r.mode): r for r in run_fidelity(amplitude_rad=ONE_DEG, log_dir=None, attribute=True)}
+    ideal = [r for (cid, mode), r in rows.items() if mode == "ideal"]
+    assert max(abs(r.delta["overshoot_pct"]) for r in ideal) <= 0.03
+    assert max(abs(r.delta["settling_time_s"]) / r.linear.settling_time_s for r in ideal) <= 0.003
+    real = {cid: rows[(cid, "realistic")] for cid in CONTROLLER_IDS}
+
+    def pct(x: float) -> str:
+        return f"{x:.1f} %"
+
+    def later(r) -> str:
+        return f"{100 * r.delta['settling_time_s'] / r.linear.settling_time_s:.0f} % later"
+
+    def grows(r) -> str:
+        return f"from {pct(r.linear.overshoot_pct)} to {pct(r.physical.overshoot_pct)}"
+
+    expected = [
+        f"PD-I, tuned for zero overshoot, overshoots by {pct(real['pd_i'].physical.overshoot_pct)} and settles"
+        f" {later(real['pd_i'])}",
+        f"the I-PD's overshoot grows {grows(real['i_pd'])}",
+        f"the I-first-order compensator's {grows(real['i_1st'])}, and it settles {later(real['i_1st'])}",
+        f"overshoot grows too, {grows(real['i_2nd'])}, though its settling time moves only"
+        f" {100 * real['i_2nd'].delta['settling_time_s'] / real['i_2nd'].linear.settling_time_s:.0f} %",
+        f"the PD, which does not overshoot, settles {later(real['pd'])}",
+    ]
+    for phrase in expected:
+        assert phrase in claim, phrase
+    assert real["pd"].physical.overshoot_pct == 0.0
+    # "the servo ..., not the sampling, cause nearly all of it"
+    for r in real.values():
+        assert abs(r.effects["servo"]["overshoot_pct"]) >= abs(r.effects["sampling"]["overshoot_pct"])
