@@ -226,6 +226,7 @@ def rise_time_s(model: mujoco.MjModel, amplitude_rad: float, fraction: float = R
     key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, TRIM_KEYFRAME)
     if key < 0:
         raise InputError(f"the model has no keyframe named '{TRIM_KEYFRAME}'")
+    _dof(model, HINGE_JOINT)  # a clear error for a model without the hinge
     hinge = int(model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, HINGE_JOINT)])
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, key)

@@ -50,6 +50,8 @@ def check_timestep(model: mujoco.MjModel) -> None:
     from auvmj.calibration import follower_max_timestep_s
 
     joint = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, HINGE_JOINT)
+    if joint < 0:
+        raise InputError(f"the model has no joint named '{HINGE_JOINT}': it was not written by auvmj calibrate")
     dof = int(model.jnt_dofadr[joint])
     limit = follower_max_timestep_s(stiffness=float(model.jnt_stiffness[joint]), damping=float(model.dof_damping[dof]),
                                     armature=float(model.dof_armature[dof]))
