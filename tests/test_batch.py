@@ -231,3 +231,19 @@ def test_a_model_that_fails_to_compile_is_an_input_error(ideal):
 def test_a_model_of_the_other_mode_is_refused(realistic):
     with pytest.raises(InputError, match="episode 0 is in ideal mode but its model was built for realistic"):
         run_batch([EpisodeConfig(make("pd"), ONE_DEG)], models=realistic)
+
+
+def test_rollout_sensordata_is_one_step_behind_its_state_so_the_engine_reads_the_state(realistic):
+    """Why observations come from the state: rollout's sensordata of step s is the sensors of the
+    state before that step (computed before integration), not of the state it returns for step s."""
+    from mujoco import rollout
+
+    m = mujoco.MjModel.from_xml_string(realistic.xml)
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    state0 = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS))
+    mujoco.mj_getState(m, d, state0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    state, sensordata = rollout.rollout(m, d, state0[None], np.full((1, 20, 1), 0.2))
+    pitch_rate = sensordata[0, :, 1]  # sensors: pitch, pitch_rate, stern_plane_angle
+    qvel_pitch = state[0, :, 1 + m.nq]  # full-physics state: time, qpos, qvel, ...
+    assert np.array_equal(pitch_rate[1:], qvel_pitch[:-1]) and not np.array_equal(pitch_rate, qvel_pitch)

@@ -106,8 +106,11 @@ def test_interrupting_a_batch_leaves_no_log(tmp_path, ideal):
 def test_ctrl_c_mid_batch_exits_130_with_nothing_half_written(tmp_path):
     logs = tmp_path / "logs"
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    # SIGINT back to its default in the child (a test run in the background inherits it ignored, and
+    # Python then installs no KeyboardInterrupt handler).
     proc = subprocess.Popen([sys.executable, "-m", "auvmj", "fidelity", "--log-dir", str(logs)], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     for _ in range(600):  # the log directory appears just before the models are built and the batch runs
         if logs.exists() or proc.poll() is not None:
             break

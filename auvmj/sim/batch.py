@@ -222,10 +222,13 @@ class _RolloutPhysics:
         self.datas = [mujoco.MjData(m) for _ in range(self.threads)]
         self.nstate = mujoco.mj_stateSize(m, FULL_PHYSICS)
         self.initial = np.empty((len(models), self.nstate))
-        data = mujoco.MjData(m)
-        for e, me in enumerate(models):  # the loop's reset
-            reset_to_trim(me, data)
-            mujoco.mj_getState(me, data, self.initial[e], FULL_PHYSICS)
+        data, trim = mujoco.MjData(m), {}
+        for e, me in enumerate(models):  # the loop's reset, once per distinct model
+            if id(me) not in trim:
+                reset_to_trim(me, data)
+                trim[id(me)] = np.empty(self.nstate)
+                mujoco.mj_getState(me, data, trim[id(me)], FULL_PHYSICS)
+            self.initial[e] = trim[id(me)]
         self._allocate(models, self.initial.copy())
 
     def _allocate(self, models: list[mujoco.MjModel], state0: np.ndarray) -> None:
