@@ -9,12 +9,28 @@ from __future__ import annotations
 import argparse
 import importlib
 import pkgutil
+import re
 import sys
 import warnings
 from collections.abc import Sequence
 
 from auvmj import __version__, commands
 from auvmj.errors import AuvmjError, AuvmjWarning
+
+
+# argparse takes only -5 and -.5 for negative numbers (its _negative_number_matcher); anything else
+# that starts with '-' (-1e-12, -inf, -1E3) it reads as an unknown option, so `--num -1e-12` fails with
+# "expected one argument". Every number Python's float() reads with a leading '-' is a value here.
+NEGATIVE_NUMBER = re.compile(r"^-(\d[\d_]*\.?[\d_]*|\.\d[\d_]*)([eE][+-]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
+
+
+class Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` (and, through ``add_subparsers``, its sub-parsers) that reads every negative
+    number as a value, so ``--num -1e-12`` and ``--den 1 -1e1 14.8`` work without ``=``."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_NUMBER
 
 
 def _command_modules():
@@ -24,14 +40,15 @@ def _command_modules():
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="auvmj",
         description="AUV pitch control: the paper's linear study and a calibrated MuJoCo testbed.",
     )
     parser.add_argument("--version", action="version", version=f"auvmj {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module in _command_modules():
-        p = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
+        # argparse %-formats a sub-command's help line (for %(default)s); HELP texts are plain prose
+        p = sub.add_parser(module.NAME, help=module.HELP.replace("%", "%%"), description=module.HELP)
         module.register(p)
         p.set_defaults(_run=module.run)
     return parser

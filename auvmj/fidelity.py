@@ -10,7 +10,7 @@ alone (realistic servo at the physics rate), and saturation of the stern plane.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,7 +21,7 @@ from auvmj.linear.metrics import StepMetrics
 from auvmj.plant import PAPER_PLANT
 from auvmj.sim.engines import DEFAULT_ENGINE, check_engine, run_episodes
 from auvmj.sim.environment import MODES, REALISTIC_CONTROL_RATE_HZ, check_mode
-from auvmj.sim.episode import DEFAULT_DURATION_S, Episode, EpisodeConfig
+from auvmj.sim.episode import DEFAULT_DURATION_S, Episode, EpisodeConfig, check_episode
 from controllers import CONTROLLER_IDS, Controller, make
 
 COMPARED = ("overshoot_pct", "settling_time_s", "steady_state_error")
@@ -149,23 +149,29 @@ def run_fidelity(
     engine: str = DEFAULT_ENGINE,
     threads: int | None = None,
     progress: Callable[[float], None] | None = None,
+    names: Mapping[str, str] | None = None,
 ) -> list[FidelityRow]:
-    """Every run the report needs, on ``engine`` (all of them in one batch by default)."""
+    """Every run the report needs, on ``engine`` (all of them in one batch by default), for each
+    controller of ``controller_ids`` (a repeated id runs once) in each mode of ``modes``.
+
+    Everything is checked before the first run: the modes, and every episode the study will run (the
+    attribution runs too) with :func:`~auvmj.sim.episode.check_episode`; ``names`` maps the parameter
+    names to what the messages call them (the command passes its flags).
+    """
     from auvmj.calibration import build_model
 
     for mode in modes:
         check_mode(mode)
     check_engine(engine)
-    controllers: list[Controller] = [make(cid) for cid in controller_ids]
-    if log_dir is not None:
-        log_dir = Path(log_dir)
-        log_dir.mkdir(parents=True, exist_ok=True)
+    modes = tuple(dict.fromkeys(modes))
+    controllers: list[Controller] = [make(cid) for cid in dict.fromkeys(controller_ids)]
     needed = set(modes) | ({"ideal", "realistic"} if attribute and "realistic" in modes else set())
     models = {mode: build_model(mode=mode) for mode in sorted(needed)}
     # One list of runs: the reported one per (mode, controller), then what the attribution needs.
     runs: dict[tuple[str, str], EpisodeConfig] = {}
     logs: dict[tuple[str, str], Path | None] = {}
     rate = {"ideal": None, "realistic": realistic_rate_hz}
+    log_dir = None if log_dir is None else Path(log_dir)
     for mode in modes:
         for c in controllers:
             runs[mode, c.id] = EpisodeConfig(c, amplitude_rad, duration_s=duration_s, mode=mode,
@@ -180,6 +186,11 @@ def run_fidelity(
             runs["servo", c.id] = EpisodeConfig(c, amplitude_rad, duration_s=duration_s, mode="realistic",
                                                 control_rate_hz=physics_rate)
     keys = list(runs)
+    for k in keys:  # every episode, before the first runs or a directory is made
+        check_episode(runs[k], models[runs[k].mode], names=names)
+    linear_of = {c.id: close_loop(PAPER_PLANT, c).metrics(amplitude=amplitude_rad) for c in controllers}
+    if log_dir is not None:
+        log_dir.mkdir(parents=True, exist_ok=True)
     episodes = dict(zip(keys, run_episodes(
         [runs[k] for k in keys], models=[models[runs[k].mode] for k in keys], engine=engine, threads=threads,
         log_paths=[logs.get(k) for k in keys], progress=progress,
@@ -188,7 +199,7 @@ def run_fidelity(
     for mode in modes:
         for c in controllers:
             ep = episodes[mode, c.id]
-            linear = close_loop(PAPER_PLANT, c).metrics(amplitude=amplitude_rad)
+            linear = linear_of[c.id]
             delta = metric_deltas(linear, ep.metrics)
             row = FidelityRow(
                 id=c.id, mode=mode, linear=linear, physical=ep.metrics, delta=delta,
@@ -204,31 +215,39 @@ def run_fidelity(
     return rows
 
 
-def _fmt(value: float | None, spec: str) -> str:
-    return "unsettled" if value is None else format(value, spec)
+def _fmt(value: float | None, spec: str, missing: str = "n/a") -> str:
+    return missing if value is None else format(value, spec)
+
+
+# The report's columns: (header, width). Every cell is right-aligned in its width and cells are
+# separated by a space, so a missing value ("unsettled", "n/a") never runs into its neighbour.
+_COLUMNS = (("OS lin %", 9), ("OS phys", 9), ("dOS pp", 8), ("Ts lin s", 9), ("Ts phys", 9), ("dTs %", 8),
+            ("ess lin", 9), ("ess phys", 9), ("de_ss", 9))
 
 
 def format_report(rows: list[FidelityRow], amplitude_rad: float) -> str:
+    header = f"{'mode':<10}{'id':<7}" + " ".join(f"{h:>{w}}" for h, w in _COLUMNS) + "  result"
     lines = [
         f"Fidelity: linear model G(s) = {PAPER_PLANT} against the MuJoCo hull, "
         f"{math.degrees(amplitude_rad):g} deg step ({amplitude_rad:.5g} rad)",
         f"ideal-mode tolerances: |dOS| <= {TOLERANCES['overshoot_pct']} pp, |dTs| <= "
         f"{100 * TOLERANCES['settling_time_s']:g} % of linear, |de_ss| <= {TOLERANCES['steady_state_error']}",
         "",
-        f"{'mode':<10}{'id':<7}{'OS lin %':>9}{'OS phys':>9}{'dOS pp':>8}  {'Ts lin s':>9}{'Ts phys':>10}"
-        f"{'dTs %':>8}  {'ess lin':>9}{'ess phys':>10}{'de_ss':>10}  result",
+        header,
     ]
     for r in rows:
         lin, phy, d = r.linear, r.physical, r.delta
         dts = None if d["settling_time_s"] is None else 100.0 * d["settling_time_s"] / lin.settling_time_s
         result = {True: "ok", False: "OUT OF TOLERANCE", None: "reported"}[r.within_tolerance]
-        lines.append(
-            f"{r.mode:<10}{r.id:<7}{_fmt(lin.overshoot_pct, '9.3f')}{_fmt(phy.overshoot_pct, '9.3f')}"
-            f"{_fmt(d['overshoot_pct'], '+8.3f')}  "
-            f"{_fmt(lin.settling_time_s, '9.4f')}{_fmt(phy.settling_time_s, '10.4f')}"
-            f"{_fmt(dts, '+8.2f')}  {lin.steady_state_error:9.5f}{phy.steady_state_error:10.5f}"
-            f"{_fmt(d['steady_state_error'], '+10.5f')}  {result}"
+        cells = (
+            _fmt(lin.overshoot_pct, ".3f"), _fmt(phy.overshoot_pct, ".3f"), _fmt(d["overshoot_pct"], "+.3f"),
+            _fmt(lin.settling_time_s, ".4f", "unsettled"), _fmt(phy.settling_time_s, ".4f", "unsettled"),
+            _fmt(dts, "+.2f"),
+            _fmt(lin.steady_state_error, ".5f"), _fmt(phy.steady_state_error, ".5f"),
+            _fmt(d["steady_state_error"], "+.5f"),
         )
+        lines.append(f"{r.mode:<10}{r.id:<7}" + " ".join(f"{c:>{w}}" for c, (_, w) in zip(cells, _COLUMNS))
+                     + f"  {result}")
     causes = [r for r in rows if r.causes]
     if causes:
         lines += ["", "Realistic mode: what causes each difference (effects switched on one at a time):"]

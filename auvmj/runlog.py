@@ -161,8 +161,12 @@ def check_log_path(path: str | os.PathLike) -> Path:
         p = Path(path)
     except TypeError:
         raise InputError(f"log path must be a file path, got {path!r}") from None
-    if p.suffix != ".mcap":
+    if str(path) == "":
+        raise InputError("log path is empty; expected a file name ending in .mcap")
+    if not p.name.endswith(".mcap"):
         raise InputError(f"log path {str(p)!r} must end in .mcap")
+    if p.name == ".mcap":
+        raise InputError(f"log path {str(p)!r} has no name before .mcap")
     if p.is_dir():
         raise InputError(f"log path {str(p)!r} is a directory; expected a file name ending in .mcap")
     parent = p.parent

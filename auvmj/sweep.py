@@ -9,16 +9,15 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 from auvmj.errors import InputError
 from auvmj.fidelity import COMPARED, metric_deltas
 from auvmj.linear.closed_loop import close_loop
 from auvmj.linear.metrics import StepMetrics
-from auvmj.plant import PAPER_PLANT
 from auvmj.sim.engines import DEFAULT_ENGINE, check_engine, run_episodes
-from auvmj.sim.episode import DEFAULT_DURATION_S, EpisodeConfig, SaturationWarning
+from auvmj.sim.episode import DEFAULT_DURATION_S, EpisodeConfig, SaturationWarning, check_episode
 from controllers import Controller
 
 DEFAULT_AMPLITUDES_DEG = (0.5, 1.0, 2.0, 2.5, 3.0, 4.0)
@@ -55,27 +54,31 @@ def amplitude_sweep(
     engine: str = DEFAULT_ENGINE,
     threads: int | None = None,
     progress: Callable[[float], None] | None = None,
+    names: Mapping[str, str] | None = None,
 ) -> list[SweepRow]:
-    """One episode per amplitude on ``engine`` (one batch by default), each beside the linear metrics."""
+    """One episode per amplitude on ``engine`` (one batch by default), each beside the linear metrics.
+
+    Every episode is checked before the first runs (:func:`~auvmj.sim.episode.check_episode`;
+    ``names`` maps parameter names to what its messages call them)."""
     from auvmj.calibration import build_model, max_holdable_pitch_rad
 
     check_engine(engine)
     if not amplitudes_rad:
         raise InputError("give at least one amplitude")
-    for a in amplitudes_rad:
-        if not (math.isfinite(a) and a != 0.0):
-            raise InputError(f"amplitudes must be finite and non-zero, got {a!r}")
     model = build_model(mode=mode)
     largest = max_holdable_pitch_rad(model)
     configs = [EpisodeConfig(controller, a, duration_s=duration_s, mode=mode, anti_windup=anti_windup)
                for a in amplitudes_rad]
+    for config in configs:  # every step before the first run
+        check_episode(config, model, names=names)
+    linear = close_loop(model.plant, controller)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SaturationWarning)  # the table says which are holdable
         episodes = run_episodes(configs, models=[model] * len(configs), engine=engine, threads=threads,
                                 progress=progress)
     rows = []
     for a, ep in zip(amplitudes_rad, episodes):
-        lin = close_loop(PAPER_PLANT, controller).metrics(amplitude=a)
+        lin = linear.metrics(amplitude=a)
         rows.append(SweepRow(a, lin, ep.metrics, metric_deltas(lin, ep.metrics), ep.saturated, abs(a) <= largest))
     return rows
 

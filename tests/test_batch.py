@@ -122,7 +122,10 @@ def test_logs_from_batch_signals_equal_the_loops_logs(tmp_path, realistic):
     for name in ("theta", "theta_ref", "q", "delta_cmd", "delta", "error"):
         assert np.max(np.abs(a.signal(name) - b.signal(name))) <= 1e-9, name
     assert a.metadata == b.metadata
-    assert a.metrics == pytest.approx(b.metrics, rel=1e-9)
+    numbers = {k for k, v in b.metrics.items() if isinstance(v, float)}  # reason is text or None
+    assert a.metrics.keys() == b.metrics.keys()
+    assert {k: a.metrics[k] for k in numbers} == pytest.approx({k: b.metrics[k] for k in numbers}, rel=1e-9)
+    assert all(a.metrics[k] == b.metrics[k] for k in b.metrics if k not in numbers)
 
 
 def test_mixed_batch_equals_each_episode_alone(ideal, realistic):

@@ -59,7 +59,10 @@ def test_fidelity_prints_the_same_figures_and_logs_on_both_engines(tmp_path, cap
         for field in ("theta", "theta_ref", "q", "delta_cmd", "delta", "error"):
             assert np.max(np.abs(a.signal(field) - b.signal(field))) <= 1e-9, (name, field)
         assert a.metadata == b.metadata
-        assert a.metrics == pytest.approx(b.metrics, rel=1e-9)
+        numbers = {k for k, v in b.metrics.items() if isinstance(v, float)}  # reason is text or None
+        assert a.metrics.keys() == b.metrics.keys()
+        assert {k: a.metrics[k] for k in numbers} == pytest.approx({k: b.metrics[k] for k in numbers}, rel=1e-9)
+        assert all(a.metrics[k] == b.metrics[k] for k in b.metrics if k not in numbers)
 
 
 def test_sweep_prints_the_same_figures_on_both_engines(capsys):

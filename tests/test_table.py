@@ -97,7 +97,6 @@ def test_table_text_marks_mismatches(capsys):
         (["table", "--den", "1", "2"], "--den takes 3 numbers"),
         (["table", "--num", "0"], "b = 0"),
         (["tune", "--controller", "pd"], "cannot tune 'pd'"),
-        (["tune", "--controller", "i_1st", "--bound", "i_1st.K_i=1:5"], "cannot tune i_1st within bounds"),
         (["tune", "--controller", "i_1st", "--bound", "i_1st.q=1:5"], "no tunable parameter 'q'"),
     ],
 )

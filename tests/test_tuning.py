@@ -60,7 +60,7 @@ def test_deflection_limit_is_respected():
 
 
 def test_bounds_that_exclude_every_stable_design():
-    with pytest.raises(InputError, match="within bounds"):
-        tune("i_2nd", PAPER_PLANT, bounds={"K_i": (0.5, 5.0)})
+    r = tune("i_2nd", PAPER_PLANT, bounds={"K_i": (0.5, 5.0)})
+    assert not r.feasible and "within bounds" in r.reason and "unstable loop" in r.reason
     with pytest.raises(InputError, match="lower < upper"):
         tune("i_pd", PAPER_PLANT, bounds={"K_i": (-1.0, -2.0)})

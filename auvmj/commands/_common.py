@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -105,6 +106,51 @@ def progress_printer(command: str, *, quiet: bool) -> Callable[[float], None] | 
               flush=True)
 
     return progress
+
+
+# What the commands call the fields of an EpisodeConfig (the units are the same: s, Hz).
+EPISODE_FLAGS = {
+    "duration_s": "--duration",
+    "step_time_s": "--step-time",
+    "control_rate_hz": "--control-rate",
+    "allow_unstable": "--allow-unstable",
+}
+
+
+def step_from_degrees(flag: str, degrees: float) -> float:
+    """A pitch step given in degrees by ``flag``, checked in those units; returned in rad."""
+    from auvmj.linear.metrics import MIN_STEP_RAD, MIN_STEP_REASON
+    from auvmj.sim.task import MAX_STEP_RAD
+
+    deg = require_finite(flag, degrees)
+    if deg == 0.0:
+        raise InputError(f"{flag} must be non-zero: a zero step has no response to measure")
+    rad = math.radians(deg)
+    if abs(rad) >= MAX_STEP_RAD:
+        raise InputError(
+            f"{flag} {deg:g}: a pitch step must be smaller than {math.degrees(MAX_STEP_RAD):g} deg "
+            "(at 90 deg the hull points straight up or down)"
+        )
+    if abs(rad) < MIN_STEP_RAD:
+        raise InputError(
+            f"{flag} {deg:g}: the step metrics need a step of at least {math.degrees(MIN_STEP_RAD):.3g} deg "
+            f"({MIN_STEP_RAD:g} rad); {MIN_STEP_REASON}"
+        )
+    return rad
+
+
+def check_output_name(flag: str, value: str, suffix: str) -> str:
+    """The shape of an output file name given by ``flag``: not empty, a name before ``suffix``."""
+    name = os.path.basename(value)
+    if not value:
+        raise InputError(f"{flag} is empty: give a file name ending in {suffix}")
+    if not name:
+        raise InputError(f"{flag} {value!r} names a directory: give a file name ending in {suffix}")
+    if not name.lower().endswith(suffix):
+        raise InputError(f"{flag} {value!r} must end in {suffix}")
+    if name.lower() == suffix:
+        raise InputError(f"{flag} {value!r} has no name before {suffix}")
+    return value
 
 
 def add_json_argument(parser: argparse.ArgumentParser) -> None:

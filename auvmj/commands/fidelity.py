@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 
 from auvmj.commands._common import (
     add_engine_arguments,
     add_json_argument,
+    check_output_name,
     engine_options,
     print_json,
     progress_printer,
+    step_from_degrees,
 )
 from auvmj.errors import InputError
 
@@ -22,7 +23,10 @@ HELP = "run all five controllers on the MuJoCo hull and compare with the linear 
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--amplitude-deg", type=float, default=1.0, metavar="A", help="pitch step (deg, default 1)")
     parser.add_argument("--mode", choices=("ideal", "realistic", "both"), default="both", help="default both")
-    parser.add_argument("--controller", action="append", default=None, metavar="ID", help="only these (repeatable)")
+    parser.add_argument(
+        "--controller", action="append", default=None, metavar="ID",
+        help="only these (repeatable, in the order given; a repeated id runs once)",
+    )
     parser.add_argument("--duration", type=float, default=15.0, metavar="S", help="episode length (s, default 15)")
     parser.add_argument("--log-dir", default="logs", metavar="DIR", help="where the MCAP logs go (default logs/)")
     parser.add_argument("--no-logs", action="store_true", help="write no MCAP logs")
@@ -35,20 +39,18 @@ def run(args: argparse.Namespace) -> int:
     from auvmj.fidelity import format_report, run_fidelity
     from controllers import CONTROLLER_IDS
 
-    if not (math.isfinite(args.amplitude_deg) and args.amplitude_deg != 0):
-        raise InputError(f"--amplitude-deg must be finite and non-zero, got {args.amplitude_deg}")
-    ids = args.controller or list(CONTROLLER_IDS)
+    amplitude = step_from_degrees("--amplitude-deg", args.amplitude_deg)
+    ids = list(dict.fromkeys(args.controller or CONTROLLER_IDS))
     for cid in ids:
         if cid not in CONTROLLER_IDS:
-            raise InputError(f"unknown controller id {cid!r}; expected one of {', '.join(CONTROLLER_IDS)}")
+            raise InputError(f"--controller: unknown controller id {cid!r}; expected one of {', '.join(CONTROLLER_IDS)}")
     modes = ("ideal", "realistic") if args.mode == "both" else (args.mode,)
-    if args.plot is not None and not args.plot.lower().endswith(".png"):
-        raise InputError(f"--plot must name a .png file, got {args.plot}")
-    amplitude = math.radians(args.amplitude_deg)
+    if args.plot is not None:
+        check_output_name("--plot", args.plot, ".png")
     rows = run_fidelity(
         amplitude_rad=amplitude, modes=modes, controller_ids=ids, duration_s=args.duration,
         log_dir=None if args.no_logs else args.log_dir, progress=progress_printer(NAME, quiet=args.json),
-        **engine_options(args),
+        names={"duration_s": "--duration"}, **engine_options(args),
     )
     if args.plot is not None:
         from auvmj.fidelity import plot_fidelity

@@ -4,8 +4,18 @@ from __future__ import annotations
 
 import argparse
 
-from auvmj.commands._common import add_plant_arguments, add_set_argument, parse_sets, plant_from_arguments
+from auvmj.commands._common import (
+    add_plant_arguments,
+    add_set_argument,
+    check_output_name,
+    parse_sets,
+    plant_from_arguments,
+)
 from auvmj.errors import InputError
+
+# The figure draws 3001 samples; beyond 10^4 s they are more than 3 s apart, coarser than any loop's
+# transient here (the fastest settles in about 1 s).
+MAX_WINDOW_S = 1e4
 
 NAME = "plot"
 HELP = "write a PNG like the paper's Fig. 9: step responses and stern-plane commands"
@@ -15,25 +25,29 @@ def register(parser: argparse.ArgumentParser) -> None:
     add_plant_arguments(parser)
     add_set_argument(parser)
     parser.add_argument("--out", default="logs/fig9_step_responses.png", help="PNG path (default: %(default)s)")
-    parser.add_argument("--window", type=float, default=6.0, metavar="S", help="time axis length (default 6 s)")
+    parser.add_argument(
+        "--window", type=float, default=6.0, metavar="S",
+        help=f"time axis length (s, more than 0 and less than {MAX_WINDOW_S:g}; default 6)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from auvmj.linear.closed_loop import require_stable
     from auvmj.linear.plotting import plot_step_responses
     from controllers import CONTROLLER_IDS, make
 
-    if not (args.window > 0 and args.window < 1e4):
-        raise InputError(f"--window must be a positive number of seconds, got {args.window}")
-    out = Path(args.out)
-    if out.suffix.lower() != ".png":
-        raise InputError(f"--out must end in .png, got {out}")
-    if out.parent and not out.parent.exists():
-        out.parent.mkdir(parents=True, exist_ok=True)
+    if not (0 < args.window < MAX_WINDOW_S):
+        raise InputError(f"--window must be more than 0 and less than {MAX_WINDOW_S:g} s, got {args.window:g}")
+    out = Path(check_output_name("--out", args.out, ".png"))
     plant = plant_from_arguments(args)
     sets = parse_sets(args.set)
     controllers = [make(cid, **sets.get(cid, {})) for cid in CONTROLLER_IDS]
+    for c in controllers:  # every loop before anything is written
+        require_stable(plant, c)
+    if out.parent and not out.parent.exists():
+        out.parent.mkdir(parents=True, exist_ok=True)
     path = plot_step_responses(plant, controllers, out, window_s=args.window)
     print(f"wrote {path}")
     return 0

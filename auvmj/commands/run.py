@@ -3,9 +3,16 @@
 from __future__ import annotations
 
 import argparse
-import math
 
-from auvmj.commands._common import add_json_argument, add_set_argument, parse_sets, print_json
+from auvmj.commands._common import (
+    EPISODE_FLAGS,
+    add_json_argument,
+    add_set_argument,
+    check_output_name,
+    parse_sets,
+    print_json,
+    step_from_degrees,
+)
 from auvmj.errors import InputError
 
 NAME = "run"
@@ -23,19 +30,23 @@ def register(parser: argparse.ArgumentParser) -> None:
         help="controller rate (default: the physics rate in ideal mode, 100 Hz in realistic mode)",
     )
     parser.add_argument("--no-anti-windup", action="store_true", help="let the integrators wind up")
+    parser.add_argument(
+        "--allow-unstable", action="store_true",
+        help="run gains whose linear loop is unstable (refused otherwise); the run stops if the hull diverges",
+    )
     parser.add_argument("--log", default=None, metavar="PATH", help="write the run's MCAP log here (.mcap)")
     add_set_argument(parser)
     add_json_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
-    from auvmj.sim.episode import EpisodeConfig, run_episode
+    from auvmj.calibration import build_model
+    from auvmj.sim.episode import EpisodeConfig, check_episode, run_episode
     from controllers import make
 
-    if not math.isfinite(args.amplitude_deg):
-        raise InputError(f"--amplitude-deg must be finite, got {args.amplitude_deg}")
-    if not (math.isfinite(args.duration) and args.duration > 0):
-        raise InputError(f"--duration must be a positive number of seconds, got {args.duration}")
+    amplitude = step_from_degrees("--amplitude-deg", args.amplitude_deg)
+    if args.log is not None:
+        check_output_name("--log", args.log, ".mcap")
     sets = parse_sets(args.set)
     unknown = set(sets) - {args.controller}
     if unknown:
@@ -43,14 +54,17 @@ def run(args: argparse.Namespace) -> int:
     controller = make(args.controller, **sets.get(args.controller, {}))
     config = EpisodeConfig(
         controller,
-        math.radians(args.amplitude_deg),
+        amplitude,
         duration_s=args.duration,
         step_time_s=args.step_time,
         mode=args.mode,
         control_rate_hz=args.control_rate,
         anti_windup=not args.no_anti_windup,
+        allow_unstable=args.allow_unstable,
     )
-    episode = run_episode(config, log_path=args.log)
+    model = build_model(mode=args.mode)
+    check_episode(config, model, names=EPISODE_FLAGS)
+    episode = run_episode(config, model=model, log_path=args.log)
     m = episode.metrics
     if args.json:
         print_json({

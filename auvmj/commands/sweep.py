@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 
 from auvmj.commands._common import (
     add_engine_arguments,
@@ -13,6 +12,7 @@ from auvmj.commands._common import (
     parse_sets,
     print_json,
     progress_printer,
+    step_from_degrees,
 )
 from auvmj.errors import InputError
 
@@ -46,10 +46,11 @@ def run(args: argparse.Namespace) -> int:
     if others:
         raise InputError(f"--set names {others[0]!r} but the sweep is of {args.controller!r}")
     controller = make(args.controller, **sets.get(args.controller, {}))
-    amplitudes = [math.radians(a) for a in args.amplitudes_deg]
+    amplitudes = [step_from_degrees("--amplitudes-deg", a) for a in args.amplitudes_deg]
     rows = amplitude_sweep(
         controller, amplitudes, mode=args.mode, duration_s=args.duration, anti_windup=not args.no_anti_windup,
         progress=progress_printer(NAME, quiet=args.json), **engine_options(args),
+        names={"duration_s": "--duration", "allow_unstable": "auvmj run --allow-unstable"},
     )
     largest = max_holdable_pitch_rad(build_model(mode=args.mode))
     if args.json:

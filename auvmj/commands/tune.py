@@ -69,41 +69,60 @@ def run(args: argparse.Namespace) -> int:
             tune(cid, plant, bounds=bounds.get(cid), max_deflection=args.max_deflection,
                  amplitude=args.amplitude, seed=args.seed)
         )
+    infeasible = [r for r in results if not r.feasible]
     if args.json:
         print_json({
             "plant": {"b": plant.b, "a1": plant.a1, "a0": plant.a0},
-            "controllers": [
-                {
-                    "id": r.controller.id,
-                    "params": r.controller.params(),
-                    "itae": r.itae,
-                    "paper_itae": r.paper_itae,
-                    "peak_deflection": r.peak_deflection,
-                    "paper_peak_deflection": r.paper_peak_deflection,
-                    "at_bound": list(r.at_bound),
-                    "bounds": {k: list(v) for k, v in r.bounds.items()},
-                    "evaluations": r.evaluations,
-                    "notes": list(r.notes),
-                }
-                for r in results
-            ],
+            "controllers": [_json_row(r) for r in results],
         })
-        return 0
+    else:
+        print(_report(results, plant))
+    if infeasible:
+        print(f"auvmj {NAME}: no feasible design for {', '.join(r.controller.id for r in infeasible)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _json_row(r) -> dict:
+    row = {
+        "id": r.controller.id,
+        "feasible": r.feasible,
+        "reason": r.reason,
+        "params": r.controller.params(),
+        "itae": r.itae,
+        "paper_itae": r.paper_itae,
+        "peak_deflection": r.peak_deflection,
+        "paper_peak_deflection": r.paper_peak_deflection,
+        "at_bound": list(r.at_bound),
+        "bounds": {k: list(v) for k, v in r.bounds.items()},
+        "evaluations": r.evaluations,
+        "notes": list(r.notes),
+    }
+    if not r.feasible:  # the last candidate tried is not a design: no gains or figures for it
+        row.update(params=None, itae=None, peak_deflection=None)
+    return row
+
+
+def _report(results, plant) -> str:
     from auvmj.linear.tuning import RECIPES
     from controllers import make
 
-    print(f"Hybrid tuning on G(s) = {plant}: unit step, ITAE over 10 s; peak deflection in rad per rad of step")
+    lines = [f"Hybrid tuning on G(s) = {plant}: unit step, ITAE over 10 s; peak deflection in rad per rad of step"]
     for r in results:
+        if not r.feasible:
+            lines += ["", f"{r.controller.title} ({r.controller.id}), {r.evaluations} evaluations: NOT FEASIBLE",
+                      f"  {r.reason}"]
+            continue
         paper = make(r.controller.id)
-        print(f"\n{r.controller.title} ({r.controller.id}), {r.evaluations} evaluations")
-        print(f"  {'gain':<6}{'tuned':>14}{'paper':>14}   search range")
+        lines += ["", f"{r.controller.title} ({r.controller.id}), {r.evaluations} evaluations"]
+        lines.append(f"  {'gain':<6}{'tuned':>14}{'paper':>14}   search range")
         for name, value in r.controller.params().items():
             rng = r.bounds.get(name)
             where = f"[{rng[0]:g}, {rng[1]:g}]" if rng else f"fixed by {RECIPES[r.controller.id].equations}"
             flag = "  <- on bound" if name in r.at_bound else ""
-            print(f"  {name:<6}{value:>14.6g}{paper.params()[name]:>14.6g}   {where}{flag}")
-        print(f"  {'ITAE':<6}{r.itae:>14.6g}{r.paper_itae:>14.6g}")
-        print(f"  {'peak':<6}{r.peak_deflection:>14.4g}{r.paper_peak_deflection:>14.4g}   (stern-plane command)")
+            lines.append(f"  {name:<6}{value:>14.6g}{paper.params()[name]:>14.6g}   {where}{flag}")
+        lines.append(f"  {'ITAE':<6}{r.itae:>14.6g}{r.paper_itae:>14.6g}")
+        lines.append(f"  {'peak':<6}{r.peak_deflection:>14.4g}{r.paper_peak_deflection:>14.4g}   (stern-plane command)")
         for note in r.notes:
-            print(f"  note: {note}")
-    return 0
+            lines.append(f"  note: {note}")
+    return "\n".join(lines)

@@ -11,6 +11,7 @@ zero that cancels a plant pole leaves that pole in the list of closed-loop poles
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,12 +32,11 @@ class ClosedLoop:
 
     @property
     def poles(self) -> np.ndarray:
-        p = np.roots(self.den)
-        return p[np.lexsort((p.imag, -p.real))]
+        return _sorted_poles(self.den)
 
     @property
     def is_stable(self) -> bool:
-        return bool(np.all(self.poles.real < 0.0))
+        return Stability(self.plant, self.controller, self.poles).stable
 
     def theta_tf(self):
         import control
@@ -55,21 +55,75 @@ class ClosedLoop:
         )
 
 
+@dataclass(frozen=True)
+class Stability:
+    """Whether the linear loop of a plant and a controller's law is asymptotically stable.
+
+    The form that does not raise, for studies of many runs that record an unstable design instead
+    of refusing it; :func:`require_stable` raises with :attr:`message`.
+    """
+
+    plant: PitchPlant
+    controller: Controller
+    poles: np.ndarray  # closed-loop poles, slowest first
+
+    @property
+    def stable(self) -> bool:
+        return bool(np.all(np.isfinite(self.poles)) and np.all(self.poles.real < 0.0))
+
+    @property
+    def unstable_poles(self) -> np.ndarray:
+        return self.poles[~(self.poles.real < 0.0)]
+
+    @property
+    def message(self) -> str:
+        """One line naming the loop and its poles at or right of the imaginary axis ("" when stable)."""
+        if self.stable:
+            return ""
+        return (
+            f"{self.controller.describe()} with plant {self.plant} gives an unstable closed loop: "
+            f"poles {format_poles(self.poles)} ({format_poles(self.unstable_poles)} not in the left half-plane)"
+        )
+
+
+def characteristic_polynomial(plant: PitchPlant, controller: Controller) -> np.ndarray:
+    """a D + b N_theta: the feedback path only (the reference path N_r cannot move a pole)."""
+    f = controller.two_dof()
+    den = np.polyadd(np.polymul(plant.den, f.d), plant.b * np.asarray(f.ny, dtype=float))
+    return np.trim_zeros(den, "f")
+
+
+def _sorted_poles(den: np.ndarray) -> np.ndarray:
+    if not np.all(np.isfinite(den)):
+        return np.array([complex(math.nan, 0.0)] * max(1, den.size - 1))
+    p = np.roots(den)
+    return p[np.lexsort((p.imag, -p.real))]
+
+
+def loop_stability(plant: PitchPlant, controller: Controller) -> Stability:
+    """The stability of the linear loop of ``plant`` with ``controller``'s law (two-DOF: C_theta in
+    feedback), without raising. Every command checks this one function before it simulates."""
+    return Stability(plant, controller, _sorted_poles(characteristic_polynomial(plant, controller)))
+
+
+def require_stable(plant: PitchPlant, controller: Controller, *, hint: str = "") -> Stability:
+    """:func:`loop_stability`, raising :class:`UnstableDesignError` (with ``hint`` appended) if unstable."""
+    stability = loop_stability(plant, controller)
+    if not stability.stable:
+        raise UnstableDesignError(stability.message + (f"; {hint}" if hint else ""))
+    return stability
+
+
 def close_loop(plant: PitchPlant, controller: Controller, *, require_stable: bool = True) -> ClosedLoop:
     f = controller.two_dof()
     a = plant.den
-    den = np.polyadd(np.polymul(a, f.d), plant.b * np.asarray(f.ny, dtype=float))
-    den = np.trim_zeros(den, "f")
     loop = ClosedLoop(
         plant=plant,
         controller=controller,
         theta_num=plant.b * np.asarray(f.nr, dtype=float),
         delta_num=np.polymul(a, f.nr),
-        den=den,
+        den=characteristic_polynomial(plant, controller),
     )
     if require_stable and not loop.is_stable:
-        raise UnstableDesignError(
-            f"{controller.describe()} with plant {plant} gives an unstable closed loop: "
-            f"poles {format_poles(loop.poles)}"
-        )
+        raise UnstableDesignError(Stability(plant, controller, loop.poles).message)
     return loop

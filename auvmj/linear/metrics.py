@@ -14,7 +14,10 @@ Definitions (for a step of amplitude A applied at t_step; tau = t - t_step):
 
 A response that has not settled within its window reports ``settled = False`` and no settling time;
 for a sampled signal, whose final value is only its last sample, "settled" also requires the last
-``hold_fraction`` of the window to lie inside the band.
+``hold_fraction`` of the window to lie inside the band. A response whose final value is negligible
+against the step (at most :data:`NEGLIGIBLE_FINAL` of it) does not follow the step at all: a band
+around zero would call it settled, so it reports no settling, rise or peak time and no overshoot,
+and ``reason`` says why. Steps smaller than :data:`MIN_STEP_RAD` are refused.
 """
 
 from __future__ import annotations
@@ -28,6 +31,19 @@ from auvmj.errors import InputError
 
 SETTLING_BAND = 0.02  # 2 % band (Hassaan 2025, Table 1 note: "Settling time to +-2 % tolerance")
 HOLD_FRACTION = 0.1  # a sampled signal must stay in the band for the last 10 % of its window
+# A final value within a millionth of the step is no response: far below any real loop's final value
+# (the paper's PD, the most off-target, ends at -3 % of its step) and far above rounding (below).
+NEGLIGIBLE_FINAL = 1e-6
+# The smallest step the metrics accept (rad). The simulated hull is balanced at trim only to float64
+# rounding: with zero command its pitch drifts to about -2.1e-19 rad (measured, both modes). From a
+# 1e-9 rad step on, that residual is at most 2.2e-10 of the step, 4500 times below NEGLIGIBLE_FINAL, so
+# it cannot pass for a response or move the 2 % band; far smaller steps drown in it (a 1e-300 rad step
+# "settles" at 1e-19 rad, a steady-state error of 1e281).
+MIN_STEP_RAD = 1e-9
+MIN_STEP_REASON = (
+    "below it the simulated hull's trim residual (about 2e-19 rad, float64 rounding) is no longer "
+    "negligible against the step"
+)
 
 
 @dataclass(frozen=True)
@@ -44,6 +60,7 @@ class StepMetrics:
     settled: bool
     final_value: float  # rad
     window_s: float
+    reason: str | None = None  # why the settling time is missing, when it is
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -51,7 +68,16 @@ class StepMetrics:
     def describe_settling(self) -> str:
         if self.settled and self.settling_time_s is not None:
             return f"{self.settling_time_s:.4f} s"
-        return f"not settled within {self.window_s:g} s"
+        return self.reason or f"not settled within {self.window_s:g} s"
+
+
+def check_step_amplitude(amplitude: float, name: str = "amplitude") -> float:
+    """A step amplitude the metrics can use: finite, and at least :data:`MIN_STEP_RAD` in magnitude."""
+    if not (isinstance(amplitude, (int, float)) and math.isfinite(amplitude) and amplitude != 0.0):
+        raise InputError(f"{name} must be a finite non-zero number, got {amplitude!r}")
+    if abs(amplitude) < MIN_STEP_RAD:
+        raise InputError(f"{name} = {amplitude!r}: the step metrics need |{name}| >= {MIN_STEP_RAD:g} rad; {MIN_STEP_REASON}")
+    return float(amplitude)
 
 
 def _crossing(tau: np.ndarray, f: np.ndarray, k: int, level: float) -> float:
@@ -92,11 +118,18 @@ def metrics_from_samples(
     ise = float(np.trapezoid(err * err, tau))
     ess = (amplitude - final_value) / amplitude
 
+    check_step_amplitude(amplitude)
     yf_mag = abs(final_value)
     overshoot = rise = peak_t = None
     settled = False
     ts = None
-    if yf_mag > 0.0:
+    reason = None
+    if yf_mag <= NEGLIGIBLE_FINAL * abs(amplitude):
+        reason = (
+            f"no settling time: the response does not follow the step; its final value {final_value:.3g} is "
+            f"under {NEGLIGIBLE_FINAL:g} of the step {amplitude:.3g}"
+        )
+    else:
         direction = math.copysign(1.0, final_value)
         along = direction * y
         k_peak = int(np.argmax(along))
@@ -115,6 +148,9 @@ def metrics_from_samples(
             ts = _crossing(tau, dev, k, limit)
         settled = ts is not None and (not require_hold or ts <= (1.0 - HOLD_FRACTION) * window)
         if not settled:
+            where = "still outside it at the end" if ts is None else (
+                f"inside it only from {ts:.4g} s, in the last {100 * HOLD_FRACTION:g} % of the window")
+            reason = f"not settled within {window:g} s in the {100 * band:g} % band: {where}"
             ts = None
     peak_u = None
     if u is not None:
@@ -132,6 +168,7 @@ def metrics_from_samples(
         settled=settled,
         final_value=float(final_value),
         window_s=window,
+        reason=reason,
     )
 
 
@@ -163,8 +200,7 @@ def signal_metrics(
     t = _as_signal("t", t)
     y = _as_signal("y", y, t.size)
     u_arr = None if u is None else _as_signal("u", u, t.size)
-    if not (isinstance(amplitude, (int, float)) and math.isfinite(amplitude) and amplitude != 0.0):
-        raise InputError(f"amplitude must be a finite non-zero number, got {amplitude!r}")
+    check_step_amplitude(amplitude)
     if not (0.0 < band < 1.0):
         raise InputError(f"band must be a fraction in (0, 1), got {band!r}")
     if t.size >= 2 and np.any(np.diff(t) <= 0.0):

@@ -14,7 +14,11 @@ ITAE = integral of t |r - theta| dt over a fixed window (10 s) for a unit step, 
 exact sampled response of :mod:`auvmj.linear.response` (about 100 times faster than
 ``control.step_response``). The optimiser is scipy's differential evolution with a fixed seed, then a
 gradient polish: deterministic. Candidates whose closed loop is unstable, or whose peak stern-plane
-deflection exceeds an optional limit for a given step amplitude, are rejected by a penalty.
+deflection exceeds an optional limit for a given step amplitude, are rejected by a penalty (bounded,
+so that an extreme amplitude cannot overflow it, and always below the unstable one, so the search
+still moves towards a smaller peak). When no candidate is feasible the result says why
+(``feasible = False`` and ``reason``) instead of raising: a caller tuning several controllers tunes
+the others.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import numpy as np
 from scipy.optimize import differential_evolution
 
 from auvmj.errors import InputError
+from auvmj.linear.closed_loop import characteristic_polynomial
 from auvmj.linear.response import companion, step_samples
 from auvmj.plant import PitchPlant, require_finite
 from controllers import REGISTRY, Controller
@@ -34,7 +39,7 @@ ITAE_WINDOW_S = 10.0  # s, several settling times of every design in the paper
 ITAE_SAMPLES = 4001  # dt = 2.5 ms
 DE_SEED = 0
 _UNSTABLE = 1e9
-_INFEASIBLE = 1e6
+_INFEASIBLE = 1e6  # to 2e6: _INFEASIBLE * (2 - limit / peak) for a peak over the limit
 
 
 @dataclass(frozen=True)
@@ -114,7 +119,7 @@ class ItaeObjective:
     def evaluate(self, controller: Controller) -> Evaluation:
         f = controller.two_dof()
         a = self.plant.den
-        den = np.polyadd(np.polymul(a, f.d), self.plant.b * np.asarray(f.ny, dtype=float))
+        den = characteristic_polynomial(self.plant, controller)
         if not np.all(np.isfinite(den)) or np.any(np.roots(den).real >= 0.0):
             return Evaluation(np.inf, np.inf, False)
         theta_num = self.plant.b * np.asarray(f.nr, dtype=float)
@@ -142,6 +147,8 @@ class TuningResult:
     paper_peak_deflection: float
     evaluations: int
     notes: tuple[str, ...] = field(default_factory=tuple)
+    feasible: bool = True  # False: no candidate met the constraints; ``reason`` says which and why
+    reason: str | None = None
 
 
 def _checked_bounds(recipe: Recipe, plant: PitchPlant, overrides: Mapping[str, tuple[float, float]] | None):
@@ -196,6 +203,7 @@ def tune(
     cls = REGISTRY[controller_id]
     evaluate = objective or ItaeObjective(plant).evaluate
     count = 0
+    stable_peaks: list[float] = []  # peak deflection (per unit step) of every stable candidate
 
     def build(x) -> Controller:
         return cls(**recipe.derive(plant, dict(zip(recipe.free, x))))
@@ -206,8 +214,9 @@ def tune(
         e = evaluate(build(x))
         if not e.stable:
             return _UNSTABLE
+        stable_peaks.append(e.peak_deflection)
         if limit is not None and e.peak_deflection > limit:
-            return _INFEASIBLE * (1.0 + e.peak_deflection / limit)
+            return _INFEASIBLE * (2.0 - limit / e.peak_deflection)
         return e.itae
 
     lows = np.array([box[n][0] for n in recipe.free])
@@ -240,19 +249,31 @@ def tune(
 
     best = build(x_best)
     e = evaluate(best)
+    paper = evaluate(cls())
     if not e.stable or (limit is not None and e.peak_deflection > limit * (1 + 1e-9)):
-        why = "every candidate was unstable" if not e.stable else (
-            f"no stable design keeps the peak deflection within {max_deflection} rad for a {amplitude} rad step"
-        )
         ranges = ", ".join(f"{n} in [{box[n][0]:g}, {box[n][1]:g}]" for n in recipe.free)
-        raise InputError(f"cannot tune {controller_id} within bounds {ranges}: {why}")
+        if not stable_peaks:
+            why = f"every candidate within bounds {ranges} gives an unstable loop"
+        else:
+            low, high = min(stable_peaks), max(stable_peaks)
+            why = (
+                f"no stable design within bounds {ranges} keeps the peak stern-plane command within "
+                f"{max_deflection:g} rad for a {amplitude:g} rad step: the smallest peak found is "
+                f"{low * abs(amplitude):.4g} rad"
+            )
+            if high - low <= 1e-9 * high:
+                why += " and it is the same for every candidate (no gain in the search range changes it)"
+        return TuningResult(
+            controller=best, itae=e.itae, peak_deflection=e.peak_deflection, at_bound=(), bounds=box,
+            paper_itae=paper.itae, paper_peak_deflection=paper.peak_deflection, evaluations=count,
+            notes=tuple(notes), feasible=False, reason=f"cannot tune {controller_id}: {why}",
+        )
     at_bound = tuple(
         n for n, x, lo, hi in zip(recipe.free, x_best, lows, highs)
         if min(x - lo, hi - x) <= 1e-6 * (hi - lo)
     ) if controller_id != "pd_i" else ()
     for n in at_bound:
         notes.append(f"{n} sits on its bound: ITAE keeps falling beyond it, there is no interior optimum")
-    paper = evaluate(cls())
     return TuningResult(
         controller=best,
         itae=e.itae,

@@ -65,10 +65,10 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from auvmj.errors import InputError, PhysicsError
+from auvmj.errors import AuvmjError, InputError, PhysicsError
 from auvmj.linear.metrics import signal_metrics
-from auvmj.sim.environment import check_mode, default_control_rate_hz, substeps
-from auvmj.sim.episode import MAX_PHYSICS_STEPS, Episode, EpisodeConfig, _model_for
+from auvmj.sim.environment import check_mode, default_control_rate_hz
+from auvmj.sim.episode import Episode, EpisodeConfig, _model_for, check_episode
 from auvmj.sim.physics import ACTUATOR, DIVERGED_PITCH_RATE, HINGE_JOINT, PITCH_JOINT, RECORD_FIELDS
 from auvmj.sim.task import PitchStep, reset_to_trim
 from controllers.bank import DiscreteControllerBank
@@ -190,13 +190,11 @@ def _prepare(configs: Sequence[EpisodeConfig], models) -> list[_Prepared]:
         m = compiled[id(model)]
         dt = float(m.opt.timestep)
         rate = config.control_rate_hz or default_control_rate_hz(config.mode, dt)
-        n = substeps(rate, dt)
-        steps = config.duration_s / dt
-        if steps > MAX_PHYSICS_STEPS:
-            raise InputError(f"episode {i}: duration {config.duration_s:g} s is {steps:.3g} physics steps of {dt:g} s;"
-                             f" an episode is recorded up to {MAX_PHYSICS_STEPS:,}")
-        # dm_control's Environment ends the episode at the first control step with step_count >= limit.
-        control_steps = max(1, math.ceil(config.duration_s / (dt * n)))
+        try:  # the checks every run makes (timing, step, stability), as the loop makes them
+            timing = check_episode(config, model)
+        except AuvmjError as exc:
+            raise type(exc)(f"episode {i}: {exc}") from None
+        n, control_steps = timing.substeps, timing.control_steps
         # Discretised once per distinct controller (scipy's cont2discrete takes 0.4 ms, and tens of ms
         # when BLAS threads compete for a busy machine); the bank copies the matrices, not the object.
         key = (config.controller, n * dt, model.deflection_limit_rad, config.anti_windup)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass
 
 import mujoco
 from dm_control.mujoco import wrapper
@@ -29,18 +31,76 @@ def check_mode(mode: str) -> str:
     return mode
 
 
-def substeps(control_rate_hz: float, physics_timestep: float) -> int:
-    """Physics steps per control step; the control period must be a whole number of them."""
+def substeps(control_rate_hz: float, physics_timestep: float, *, name: str = "control rate") -> int:
+    """Physics steps per control step; the control period must be a whole number of them.
+
+    ``name`` is what the messages call the rate (a command passes its flag, ``--control-rate``).
+    """
     if not (isinstance(control_rate_hz, (int, float)) and math.isfinite(control_rate_hz) and control_rate_hz > 0):
-        raise InputError(f"control rate must be a positive number of hertz, got {control_rate_hz!r}")
+        raise InputError(f"{name} must be a positive number of hertz, got {control_rate_hz!r}")
     ratio = 1.0 / (control_rate_hz * physics_timestep)
     n = round(ratio)
     if n < 1 or abs(ratio - n) > 1e-6 * max(1.0, ratio):
         raise InputError(
-            f"control period 1/{control_rate_hz:g} Hz = {1.0 / control_rate_hz:g} s is not a whole number of "
-            f"physics steps of {physics_timestep:g} s (highest rate {1.0 / physics_timestep:g} Hz)"
+            f"{name} {control_rate_hz:g} Hz: its period {1.0 / control_rate_hz:g} s is not a whole number of "
+            f"physics steps of {physics_timestep:g} s (use {1.0 / physics_timestep:g} Hz divided by a whole number)"
         )
     return int(n)
+
+
+@dataclass(frozen=True)
+class Timing:
+    """How an episode divides into steps: ``control_steps`` control periods of ``substeps`` physics steps."""
+
+    substeps: int
+    control_steps: int
+
+    @property
+    def physics_steps(self) -> int:
+        return self.substeps * self.control_steps
+
+
+def control_timing(
+    duration_s: float,
+    control_rate_hz: float,
+    physics_timestep: float,
+    *,
+    max_physics_steps: int | None = None,
+    names: Mapping[str, str] | None = None,
+) -> Timing:
+    """The episode's steps; refuses a rate or a duration that would change the duration.
+
+    The control period must be a whole number of physics steps and the duration a whole number of
+    control periods (so at least one), since the loop holds each command for a whole period: any
+    other duration would be rounded up to the next period (``run --duration 3 --control-rate 0.001``
+    would simulate 1000 s). ``max_physics_steps`` bounds the episode (the recorder's memory).
+    ``names`` maps ``duration_s`` and ``control_rate_hz`` to what the messages call them.
+    """
+    names = {"duration_s": "duration_s", "control_rate_hz": "control rate", **(names or {})}
+    dur, rate = names["duration_s"], names["control_rate_hz"]
+    if not (isinstance(duration_s, (int, float)) and math.isfinite(duration_s) and duration_s > 0):
+        raise InputError(f"{dur} must be a positive number of seconds, got {duration_s!r}")
+    if max_physics_steps is not None and duration_s > max_physics_steps * physics_timestep * (1 + 1e-9):
+        raise InputError(
+            f"{dur} {duration_s:g} s is more than the {max_physics_steps:,} physics steps of {physics_timestep:g} s "
+            f"({max_physics_steps * physics_timestep:g} s) that a run records"
+        )
+    n = substeps(control_rate_hz, physics_timestep, name=rate)
+    period = n * physics_timestep
+    if period > duration_s * (1 + 1e-9):
+        raise InputError(
+            f"{rate} {control_rate_hz:g} Hz: its period {period:g} s is longer than {dur} {duration_s:g} s "
+            "(the episode would last a whole period)"
+        )
+    periods = duration_s / period
+    k = round(periods)
+    if abs(periods - k) > 1e-9 * max(1.0, periods):
+        lo, hi = math.floor(periods) * period, math.ceil(periods) * period
+        raise InputError(
+            f"{dur} {duration_s:g} s is not a whole number of control periods of {period:g} s "
+            f"({rate} {control_rate_hz:g} Hz): the nearest are {lo:.10g} s and {hi:.10g} s"
+        )
+    return Timing(substeps=n, control_steps=int(k))
 
 
 def make_physics(xml: str, *, record_substeps: int | None = None) -> PitchPhysics:
@@ -71,7 +131,10 @@ def make_environment(
     """
     dt = float(mujoco.MjModel.from_xml_string(xml).opt.timestep)
     rate = default_control_rate_hz(mode, dt) if control_rate_hz is None else control_rate_hz
-    n = substeps(rate, dt)
-    physics = make_physics(xml, record_substeps=n)
+    timing = control_timing(duration_s, rate, dt)
+    physics = make_physics(xml, record_substeps=timing.substeps)
     task = PitchStep(amplitude_rad, step_time_s=step_time_s, duration_s=duration_s)
-    return dm_control_rl.Environment(physics, task, time_limit=duration_s, n_sub_steps=n)
+    # dm_control ends the episode once step_count >= time_limit / control_timestep, a float quotient
+    # that can land an ulp above the whole number and add a step; half a period short ends it exactly.
+    time_limit = (timing.control_steps - 0.5) * timing.substeps * dt
+    return dm_control_rl.Environment(physics, task, time_limit=time_limit, n_sub_steps=timing.substeps)

@@ -13,18 +13,20 @@ import hashlib
 import json
 import math
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
-from auvmj.errors import AuvmjWarning, InputError
-from auvmj.linear.metrics import SETTLING_BAND, StepMetrics, signal_metrics
+from auvmj.errors import AuvmjWarning, InputError, UnstableDesignError
+from auvmj.linear.metrics import SETTLING_BAND, StepMetrics, check_step_amplitude, signal_metrics
 from auvmj.runlog import LogGeometry, RunLogWriter, check_log_path
-from auvmj.sim.environment import check_mode, default_control_rate_hz, make_environment, substeps
+from auvmj.linear.closed_loop import loop_stability
+from auvmj.sim.environment import Timing, check_mode, control_timing, default_control_rate_hz, make_environment, substeps
 from auvmj.sim.physics import HINGE_JOINT, PITCH_JOINT, RECORD_FIELDS, Recorder
-from auvmj.sim.task import PitchStep
+from auvmj.sim.task import PitchStep, check_step
 from controllers import Controller
 from controllers.discrete import DISCRETISATION, DiscreteController
 
@@ -37,6 +39,10 @@ class SaturationWarning(AuvmjWarning):
     """The requested pitch step needs more stern plane in steady state than the plane has."""
 
 
+class UnstableLoopWarning(AuvmjWarning):
+    """An unstable linear loop run anyway (``allow_unstable``)."""
+
+
 @dataclass(frozen=True)
 class EpisodeConfig:
     controller: Controller
@@ -46,6 +52,7 @@ class EpisodeConfig:
     mode: str = "ideal"
     control_rate_hz: float | None = None  # None: physics rate in ideal mode, 100 Hz in realistic
     anti_windup: bool = True
+    allow_unstable: bool = False  # run a controller whose linear loop is unstable (to watch it diverge)
 
 
 @dataclass
@@ -144,6 +151,35 @@ def _run_metadata(config: EpisodeConfig, controller: Controller, rate: float, dt
     }
 
 
+def check_episode(config: EpisodeConfig, model, *, names: Mapping[str, str] | None = None) -> Timing:
+    """Every check a run makes before it builds anything; returns the episode's :class:`Timing`.
+
+    The step (:func:`~auvmj.sim.task.check_step`, and the metrics' floor
+    :func:`~auvmj.linear.metrics.check_step_amplitude`), the timing (:func:`control_timing`, at most
+    :data:`MAX_PHYSICS_STEPS`), and the stability of the linear loop of the model's plant with the
+    controller's law (:func:`~auvmj.linear.closed_loop.require_stable`) unless ``allow_unstable``.
+    Commands call it for every run before the first starts. ``names`` maps the config's field names
+    to what the messages call them (a command passes its flags).
+    """
+    names = {"allow_unstable": "allow_unstable=True", **(names or {})}
+    check_mode(config.mode)
+    dt = float(model.timestep)
+    rate = config.control_rate_hz or default_control_rate_hz(config.mode, dt)
+    timing = control_timing(config.duration_s, rate, dt, max_physics_steps=MAX_PHYSICS_STEPS, names=names)
+    check_step(config.amplitude_rad, config.step_time_s, config.duration_s, names=names)
+    check_step_amplitude(config.amplitude_rad, names.get("amplitude_rad", "amplitude_rad"))  # the run's metrics
+    stability = loop_stability(model.plant, config.controller)
+    if not stability.stable:
+        if not config.allow_unstable:
+            raise UnstableDesignError(f"{stability.message}; {names['allow_unstable']} runs it anyway")
+        warnings.warn(
+            f"{stability.message}; running it anyway: the run stops with an error if the hull diverges",
+            UnstableLoopWarning,
+            stacklevel=1,  # one place: the command's check and the runner's give one line
+        )
+    return timing
+
+
 class EpisodeRunner:
     """Builds the environment and the sampled controller once; :meth:`run` runs an episode from trim.
 
@@ -155,6 +191,7 @@ class EpisodeRunner:
         check_mode(config.mode)
         self.config = config
         self.model = _model_for(config.mode, model)
+        self.timing = check_episode(config, self.model)
         self.env = make_environment(
             self.model.xml,
             amplitude_rad=config.amplitude_rad,
@@ -165,13 +202,7 @@ class EpisodeRunner:
         )
         self.physics_timestep_s = self.env.physics.timestep()
         self.control_rate_hz = config.control_rate_hz or default_control_rate_hz(config.mode, self.physics_timestep_s)
-        self.substeps = substeps(self.control_rate_hz, self.physics_timestep_s)
-        steps = config.duration_s / self.physics_timestep_s
-        if steps > MAX_PHYSICS_STEPS:
-            raise InputError(
-                f"duration {config.duration_s:g} s is {steps:.3g} physics steps of {self.physics_timestep_s:g} s; "
-                f"the recorder keeps every one, up to {MAX_PHYSICS_STEPS:,}"
-            )
+        self.substeps = self.timing.substeps
         self.controller = DiscreteController(
             config.controller,
             self.substeps * self.physics_timestep_s,
@@ -186,8 +217,7 @@ class EpisodeRunner:
             log_path = check_log_path(log_path)
         check_holdable(config.amplitude_rad, model)
         physics, controller = env.physics, self.controller
-        n_control = int(round(config.duration_s * self.control_rate_hz))
-        recorder = Recorder(physics, n_control, self.substeps)
+        recorder = Recorder(physics, self.timing.control_steps, self.substeps)
         log = None
         if log_path is not None:
             metadata = _run_metadata(

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import collections
 import math
+from collections.abc import Mapping
 
 import mujoco
 import numpy as np
@@ -31,19 +32,36 @@ def reset_to_trim(m: mujoco.MjModel, d: mujoco.MjData) -> None:
     d.ctrl[:] = 0.0
 
 
+# A pitch step must stay short of vertical: at |theta| = pi/2 the hull points straight up or down.
+MAX_STEP_RAD = math.pi / 2
+
+
+def check_step(
+    amplitude_rad: float, step_time_s: float, duration_s: float, *, names: Mapping[str, str] | None = None
+) -> None:
+    """Refuse a step the task cannot pose; ``names`` maps the parameter names to what messages call them."""
+    names = {"amplitude_rad": "amplitude_rad", "step_time_s": "step_time_s", "duration_s": "duration_s",
+             **(names or {})}
+    for key, value in (("amplitude_rad", amplitude_rad), ("step_time_s", step_time_s), ("duration_s", duration_s)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value)):
+            raise InputError(f"{names[key]} must be a finite number, got {value!r}")
+    if amplitude_rad == 0.0:
+        raise InputError(f"{names['amplitude_rad']} must be non-zero: a zero step has no response to measure")
+    if abs(amplitude_rad) >= MAX_STEP_RAD:
+        raise InputError(
+            f"{names['amplitude_rad']} = {amplitude_rad} is not a pitch step a hull can make (|A| < pi/2)"
+        )
+    if step_time_s < 0.0:
+        raise InputError(f"{names['step_time_s']} must be >= 0 s, got {step_time_s}")
+    if duration_s <= step_time_s:
+        raise InputError(
+            f"{names['duration_s']} ({duration_s:g} s) must be longer than {names['step_time_s']} ({step_time_s:g} s)"
+        )
+
+
 class PitchStep(dm_control_rl.Task):
     def __init__(self, amplitude_rad: float, *, step_time_s: float = 0.0, duration_s: float = 10.0) -> None:
-        for name, value in (("amplitude_rad", amplitude_rad), ("step_time_s", step_time_s), ("duration_s", duration_s)):
-            if not (isinstance(value, (int, float)) and math.isfinite(value)):
-                raise InputError(f"{name} must be a finite number, got {value!r}")
-        if amplitude_rad == 0.0:
-            raise InputError("amplitude_rad must be non-zero: a zero step has no response to measure")
-        if abs(amplitude_rad) >= math.pi / 2:
-            raise InputError(f"amplitude_rad = {amplitude_rad} is not a pitch step a hull can make (|A| < pi/2)")
-        if step_time_s < 0.0:
-            raise InputError(f"step_time_s must be >= 0, got {step_time_s}")
-        if duration_s <= step_time_s:
-            raise InputError(f"duration_s ({duration_s}) must be longer than step_time_s ({step_time_s})")
+        check_step(amplitude_rad, step_time_s, duration_s)
         self.amplitude_rad = float(amplitude_rad)
         self.step_time_s = float(step_time_s)
         self.duration_s = float(duration_s)
