@@ -124,10 +124,10 @@ def main() -> None:
         rows["real_open_1"].append(open_loop(realistic, real_n, int(round(real_dur / dt)), 1))
         rows["ideal"].append(timed(ideal_cfg, ideal, threads))
         rows["ideal_open"].append(open_loop(ideal, ideal_n, int(round(ideal_dur / dt)), threads))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(3):
             runner.run()
-        rows["loop"].append((time.perf_counter() - t0) / 3)
+        rows["loop"].append({"total": (time.perf_counter() - t0) / 3, "cpu": (time.process_time() - c0) / 3})
 
     def med(key: str, part: str | None = None) -> float:
         return statistics.median(r if part is None else r[part] for r in rows[key])
@@ -147,7 +147,8 @@ def main() -> None:
             "cpu_ratio_to_rollout": med(closed, "cpu_loop") / med(opened, "cpu"),
         }
 
-    loop_us = 1e6 * med("loop") / round(loop_dur / dt)
+    loop_us = 1e6 * med("loop", "total") / round(loop_dur / dt)
+    loop_cpu_us = 1e6 * med("loop", "cpu") / round(loop_dur / dt)
     one = figures("real_1", "real_open_1", real_steps, real_n, real_dur)
     result = {
         "threads": threads,
@@ -157,6 +158,9 @@ def main() -> None:
         "loop_us_per_step": loop_us,
         # episodes per second per thread, metrics included on both sides (the loop computes them too)
         "speedup_vs_loop": loop_us / (one["us_per_step_closed_loop"] + one["us_per_step_metrics"]),
+        # the same in CPU seconds (metrics included on both sides), less sensitive to a shared machine
+        "cpu_speedup_vs_loop": loop_cpu_us * real_steps
+        / (1e6 * (med("real_1", "cpu_loop") + med("real_1", "metrics"))),
         "thread_scaling": med("real_1", "loop") / med("real", "loop"),
         "repeats": args.repeats,
     }
@@ -172,7 +176,8 @@ def main() -> None:
               f"(inside rollout {f['us_per_step_inside_rollout']:.3f}; metrics {f['us_per_step_metrics']:.3f}), "
               f"open-loop rollout {f['us_per_step_open_loop']:.3f}: {f['ratio_to_rollout']:.2f}x "
               f"({f['ratio_to_rollout_with_metrics']:.2f}x with metrics, CPU time {f['cpu_ratio_to_rollout']:.2f}x)")
-    print(f"dm_control loop, realistic, one episode: {loop_us:.3f} us per physics step")
+    print(f"dm_control loop, realistic, one episode: {loop_us:.3f} us per physics step; speedup in CPU time "
+          f"{result['cpu_speedup_vs_loop']:.2f}x")
     r, i = result["realistic_100hz"], result["ideal_physics_rate"]
     headline = {"realistic_100hz": r["ratio_to_rollout"], "ideal_physics_rate": i["ratio_to_rollout"],
                "speedup_vs_loop": result["speedup_vs_loop"], "thread_scaling": result["thread_scaling"]}
