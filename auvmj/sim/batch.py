@@ -70,7 +70,7 @@ from auvmj.linear.metrics import signal_metrics
 from auvmj.sim.environment import check_mode, default_control_rate_hz
 from auvmj.sim.episode import Episode, EpisodeConfig, _model_for, check_episode
 from auvmj.sim.physics import ACTUATOR, DIVERGED_PITCH_RATE, HINGE_JOINT, PITCH_JOINT, RECORD_FIELDS
-from auvmj.sim.task import PitchStep, reset_to_trim
+from auvmj.sim.task import reset_to_trim
 from controllers.bank import DiscreteControllerBank
 from controllers.discrete import DiscreteController
 
@@ -158,11 +158,7 @@ def _check_config(i: int, config: EpisodeConfig) -> None:
     if not isinstance(config.controller, Controller):
         raise InputError(f"episode {i}: controller must be a Controller (controllers.make(id)), got "
                          f"{config.controller!r}")
-    check_mode(config.mode)
-    try:
-        PitchStep(config.amplitude_rad, step_time_s=config.step_time_s, duration_s=config.duration_s)
-    except InputError as exc:
-        raise InputError(f"episode {i}: {exc}") from None
+    check_mode(config.mode)  # before a model is built for it; check_episode makes every other check
 
 
 def _prepare(configs: Sequence[EpisodeConfig], models) -> list[_Prepared]:
