@@ -114,12 +114,20 @@ def test_ctrl_c_mid_batch_exits_130_with_nothing_half_written(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "auvmj", "fidelity", "--log-dir", str(logs)], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    for _ in range(600):  # the log directory appears just before the models are built and the batch runs
-        if logs.exists() or proc.poll() is not None:
-            break
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    try:
+        # The log directory appears once the command runs (after the imports, which take tens of
+        # seconds on a loaded machine), just before the models are built and the batch runs.
+        deadline = time.monotonic() + 300.0
+        while not logs.exists() and proc.poll() is None:
+            if time.monotonic() > deadline:
+                pytest.fail("auvmj fidelity did not start within 300 s")
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
     if proc.returncode == 0:
         pytest.skip("the run finished before the interrupt arrived")
     assert proc.returncode == 130, err
