@@ -1,0 +1,60 @@
+"""``auvmj margins``: loop margins at the stern-plane command, linear against measured on the vehicle."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from auvmj.commands._common import add_json_argument, print_json
+from auvmj.errors import InputError
+
+NAME = "margins"
+HELP = ("gain, phase, delay and disk margins of each loop broken at the stern-plane command: linear, and measured "
+        "on the MuJoCo hull by sine injection (exit 1 if ideal mode is out of tolerance)")
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    from auvmj.margins import DEFAULT_INJECTION_RAD
+
+    parser.add_argument("--mode", choices=("ideal", "realistic"), default="ideal", help="default ideal")
+    parser.add_argument("--controller", action="append", default=None, metavar="ID", help="only these (repeatable)")
+    parser.add_argument("--injection", type=float, default=DEFAULT_INJECTION_RAD, metavar="RAD",
+                        help=f"sine amplitude added to the command (rad, default {DEFAULT_INJECTION_RAD:g})")
+    parser.add_argument("--threads", type=int, default=None, metavar="N",
+                        help="threads of the batched engine (default: the machine's cores)")
+    parser.add_argument("--plot", default=None, metavar="PNG", help="also draw linear against measured L (Nyquist)")
+    add_json_argument(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    from auvmj.margins import plot_margins, format_report, run_margins
+    from controllers import CONTROLLER_IDS
+
+    ids = args.controller or list(CONTROLLER_IDS)
+    for cid in ids:
+        if cid not in CONTROLLER_IDS:
+            raise InputError(f"--controller: unknown controller id {cid!r}; expected one of {', '.join(CONTROLLER_IDS)}")
+    if not (math.isfinite(args.injection) and 0.0 < args.injection < 0.1):
+        raise InputError(f"--injection must be a small positive angle in rad (0 < A < 0.1), got {args.injection}")
+    if args.threads is not None and args.threads < 1:
+        raise InputError(f"--threads must be a positive whole number, got {args.threads}")
+    if args.plot is not None and not args.plot.lower().endswith(".png"):
+        raise InputError(f"--plot must name a .png file, got {args.plot}")
+    rows = run_margins(ids, args.mode, amplitude_rad=args.injection, threads=args.threads)
+    if args.plot is not None:
+        print(f"wrote {plot_margins(rows, args.plot)}", file=sys.stderr, flush=True)
+    if args.json:
+        print_json({"rows": [r.to_json() for r in rows]})
+    else:
+        print(format_report(rows))
+    off = [r.id for r in rows if not r.measurement.off_limits]
+    if off:
+        print(f"auvmj margins: the injection reached a servo limit for {', '.join(off)}; use a smaller --injection",
+              file=sys.stderr)
+        return 1
+    failed = [r.id for r in rows if r.within_tolerance is False]
+    if failed:
+        print(f"auvmj margins: ideal mode out of tolerance for {', '.join(failed)}", file=sys.stderr)
+        return 1
+    return 0

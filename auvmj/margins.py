@@ -1,0 +1,315 @@
+"""Loop margins, linear against physical: the loop broken at the stern-plane command.
+
+Linear: :mod:`auvmj.linear.loop` (the sampled-data L = C_theta P of the mode, its margins).
+
+Physical: the classical loop-breaking measurement on the MuJoCo vehicle in closed loop. A small sine
+d_k = a sin(w k T) is added to the controller's output u_c at every control step (the batched
+engine's ``exogenous`` seam writes it into the held command), so the plant gets u = u_c + d. Once the
+transient has decayed, a single-bin Fourier fit over whole periods of the two signals gives
+U_c(w) and U(w), and L(jw) = -U_c / U. Every frequency is one episode of one batch.
+
+- Frequencies: each linear crossover times :data:`CROSSOVER_FACTORS` (so the interpolation brackets
+  it closely), plus a log grid for the vector margin; each is rounded to a whole number of control
+  steps per period, w = 2 pi / (P T), so the fit spans whole periods exactly.
+- Transient: the fit starts after ln(1e4) / sigma, sigma being the slowest closed-loop decay rate of
+  the linear loop (the injection excites every closed-loop pole, cancelled ones included).
+- Amplitude: :data:`DEFAULT_INJECTION_RAD` = 1e-3 rad (0.057 deg). It is checked, not assumed: the
+  largest change of the plant's command u between control steps must stay below the servo's rate
+  limit times the physics timestep (MuJoCo's ``slewmax`` acts on each physics step, so this is the
+  strict form of "rate limit times the step"), and |u| below the deflection limit.
+- The reference stays at zero: the episode's step comes after the last sample used.
+
+Margins from the measured L are :func:`auvmj.linear.loop.margins_from_response` (interpolation in
+log w); python-control's ``disk_margins`` takes no measured responses, so the physical side has the
+vector margin min |1 + L| over the measured frequencies instead. Ideal mode is judged against the
+linear loop with :data:`TOLERANCES`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from auvmj.errors import InputError
+from auvmj.linear.loop import Margins, closed_loop_decay_rate, frequency_response, linear_margins, loop_transfer
+from auvmj.sim.environment import check_mode, default_control_rate_hz, substeps
+
+DEFAULT_INJECTION_RAD = 1e-3
+CROSSOVER_FACTORS = (0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.25)
+# Around a phase crossover far above the gain crossover (PD-I's, at 134 rad/s where |L| ~ 1e-3) the
+# vehicle's integrator adds phase the zero-order-hold model does not have, so the grid reaches wider.
+WIDE_FACTORS = (1.5, 2.0, 3.0)
+GRID_RAD_S = (0.5, 30.0)  # the log grid's ends (rad/s), capped at a third of the Nyquist frequency
+GRID_POINTS = 7
+FIT_PERIODS = 2  # whole periods in the Fourier fit
+MIN_FIT_S = 1.0  # and at least this long
+TRANSIENT_DECAY = math.log(1e4)  # e-folds of the slowest closed-loop pole before the fit starts
+MAX_TRANSIENT_S = 40.0
+# Ideal-mode tolerances: phase margin in deg; gain and delay margins as fractions of the linear value.
+TOLERANCES = {"phase_margin_deg": 1.0, "gain_margin": 0.02, "delay_margin_s": 0.02}
+COMPARED = ("gain_margin", "phase_margin_deg", "delay_margin_s", "gain_crossover_rad_s", "phase_crossover_rad_s",
+            "vector_margin")
+
+
+@dataclass
+class Measurement:
+    """The measured loop of one controller: L(jw) at ``omega`` and what the injection did."""
+
+    omega: np.ndarray
+    response: np.ndarray
+    amplitude_rad: float
+    max_command_change_rad: float  # largest |u_k - u_k-1| over the whole run
+    rate_limit_step_rad: float  # servo rate limit x physics timestep
+    max_command_rad: float
+    deflection_limit_rad: float
+
+    @property
+    def off_limits(self) -> bool:
+        return self.max_command_change_rad < self.rate_limit_step_rad and self.max_command_rad < self.deflection_limit_rad
+
+
+@dataclass
+class MarginsRow:
+    id: str
+    mode: str
+    linear: Margins
+    physical: Margins
+    delta: dict[str, float | None]
+    within_tolerance: bool | None  # None in realistic mode: reported, not judged
+    measurement: Measurement
+    linear_response: np.ndarray  # the linear L at the measured frequencies
+    judged: dict[str, str] = field(default_factory=dict)  # margins not judged, and why
+    loop: object = None  # the linear L (python-control, discrete)
+
+    def to_json(self) -> dict:
+        m = self.measurement
+        return {
+            "id": self.id, "mode": self.mode, "linear": self.linear.to_json(), "physical": self.physical.to_json(),
+            "delta": self.delta, "within_tolerance": self.within_tolerance, "not_judged": self.judged,
+            "injection": {"amplitude_rad": m.amplitude_rad, "max_command_change_rad": m.max_command_change_rad,
+                          "rate_limit_step_rad": m.rate_limit_step_rad, "max_command_rad": m.max_command_rad,
+                          "deflection_limit_rad": m.deflection_limit_rad, "off_limits": m.off_limits},
+            "measured": {"omega_rad_s": m.omega.tolist(), "re": m.response.real.tolist(), "im": m.response.imag.tolist()},
+        }
+
+
+def mode_loop(controller, mode: str, model):
+    """The linear loop of ``mode`` for the calibrated ``model``: ideal, the vehicle's one-step map of its
+    calibrated coefficients at the physics rate (see :mod:`auvmj.linear.loop`); realistic, the target
+    plant and the card's servo lag under a zero-order hold of the control period."""
+    dt = model.timestep
+    period = substeps(default_control_rate_hz(mode, dt), dt) * dt
+    if mode == "realistic":
+        return loop_transfer(controller, period, plant=model.plant,
+                             servo_time_constant_s=model.params.servo_time_constant_s)
+    from auvmj.calibration import _sampled_pitch_model
+
+    c = model.params.coefficients  # the realised (discrete-corrected) coefficients of the vehicle's step
+    return loop_transfer(controller, period, plant=model.plant, discrete_plant=_sampled_pitch_model(c.a1, c.a0, c.b, dt))
+
+
+def injection_frequencies(linear: Margins, period_s: float) -> np.ndarray:
+    """Frequencies (rad/s) around both crossovers and on a log grid, each a whole number of steps per period."""
+    nyquist = math.pi / period_s
+    wanted = list(np.geomspace(GRID_RAD_S[0], min(GRID_RAD_S[1], nyquist / 3), GRID_POINTS))
+    wgc, wpc = linear.gain_crossover_rad_s, linear.phase_crossover_rad_s
+    for wc, factors in ((wgc, CROSSOVER_FACTORS), (wpc, CROSSOVER_FACTORS + WIDE_FACTORS)):
+        if wc is not None and wc > 0.0:
+            wanted += [wc * f for f in factors if wc * f < nyquist / 2]
+    steps = sorted({max(4, round(2 * math.pi / (w * period_s))) for w in wanted}, reverse=True)
+    return np.array([2 * math.pi / (p * period_s) for p in steps])
+
+
+def single_bin(x: np.ndarray, omega: float, period_s: float) -> complex:
+    """The Fourier coefficient of the samples x_k (k from 0) at omega: sum x_k exp(-j w k T)."""
+    k = np.arange(x.size)
+    return complex(np.dot(x, np.exp(-1j * omega * k * period_s)))
+
+
+def measure_loop(controllers: Sequence, mode: str, model, omegas: Sequence[np.ndarray], *,
+                 amplitude_rad: float = DEFAULT_INJECTION_RAD, decay_rates: Sequence[float],
+                 threads: int | None = None) -> list[Measurement]:
+    """L(jw) of each controller measured on the vehicle at its frequencies, all in one batch."""
+    import mujoco
+
+    from auvmj.sim.batch import run_batch
+    from auvmj.sim.episode import EpisodeConfig
+    from auvmj.sim.physics import ACTUATOR
+
+    if not (math.isfinite(amplitude_rad) and 0.0 < amplitude_rad < model.deflection_limit_rad):
+        raise InputError(f"injection amplitude must be in (0, {model.deflection_limit_rad:g}) rad, got {amplitude_rad!r}")
+    dt = model.timestep
+    n = substeps(default_control_rate_hz(mode, dt), dt)
+    period = n * dt
+    configs, plan, w_all = [], [], []
+    for c, ws, sigma in zip(controllers, omegas, decay_rates):
+        if sigma <= 0.0:
+            raise InputError(f"{c.id}: the closed loop is not stable in {mode} mode; it has no margins to measure")
+        skip = math.ceil(min(MAX_TRANSIENT_S, TRANSIENT_DECAY / sigma) / period)
+        for w in ws:
+            per = round(2 * math.pi / (w * period))
+            fit = per * max(FIT_PERIODS, math.ceil(MIN_FIT_S / (per * period)))
+            total = skip + fit
+            # The step comes after the samples used (k < total), so the reference stays 0 over them;
+            # a few steps after it keep the step metrics computable.
+            configs.append(EpisodeConfig(c, 1e-6, duration_s=(total + 3.5) * period,
+                                         step_time_s=(total + 0.25) * period, mode=mode))
+            plan.append((skip, fit))
+            w_all.append(w)
+    w_arr = np.array(w_all)
+    act = mujoco.mj_name2id(mujoco.MjModel.from_xml_string(model.xml), mujoco.mjtObj.mjOBJ_ACTUATOR, ACTUATOR)
+
+    def inject(indices: np.ndarray, k: int, chunk: np.ndarray) -> None:
+        chunk[:, :, act] += (amplitude_rad * np.sin(w_arr[indices] * (k * period)))[:, None]
+
+    result = run_batch(configs, models=model, threads=threads, record=("theta",), exogenous=inject)
+    result.raise_for_errors()
+    rate_step = (model.params.servo_rate_limit_rad_s if mode == "realistic"
+                 else model.vehicle.servo.rate_limit_rad_s) * dt
+    out, e = [], 0
+    for c, ws in zip(controllers, omegas):
+        resp, max_change, max_u = [], 0.0, 0.0
+        for w in ws:
+            skip, fit = plan[e]
+            ep = result.episode(e)
+            uc = ep.signals["delta_cmd"][: (skip + fit) * n: n]
+            u = uc + amplitude_rad * np.sin(w * period * np.arange(uc.size))
+            max_change = max(max_change, float(np.abs(np.diff(np.concatenate([[0.0], u]))).max()))
+            max_u = max(max_u, float(np.abs(u).max()))
+            uw, ucw = single_bin(u[skip:], w, period), single_bin(uc[skip:], w, period)
+            resp.append(-ucw / uw)
+            e += 1
+        out.append(Measurement(np.asarray(ws), np.array(resp), amplitude_rad, max_change, rate_step, max_u,
+                               model.deflection_limit_rad))
+    return out
+
+
+def _relative(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None or b == 0 else (a - b) / b
+
+
+def compare(linear: Margins, physical: Margins, mode: str) -> tuple[dict, bool | None, dict[str, str]]:
+    """(delta, within_tolerance, not_judged): physical - linear per margin; the ideal-mode verdict."""
+    delta = {}
+    for key in COMPARED:
+        a, b = getattr(physical, key), getattr(linear, key)
+        delta[key] = None if a is None or b is None else a - b
+    not_judged: dict[str, str] = {}
+    ok = True
+    for key, tol in TOLERANCES.items():
+        lin, phys = getattr(linear, key), getattr(physical, key)
+        crossover = linear.phase_crossover_rad_s if key == "gain_margin" else linear.gain_crossover_rad_s
+        if lin is None and phys is None:
+            not_judged[key] = "infinite on both"
+            continue
+        if crossover == 0.0:
+            not_judged[key] = "the linear crossover is at w = 0, which no sine reaches"
+            continue
+        if lin is None or phys is None:
+            ok = False
+            continue
+        err = abs(phys - lin) if key == "phase_margin_deg" else abs(_relative(phys, lin))
+        ok &= err <= tol
+    return delta, (bool(ok) if mode == "ideal" else None), not_judged
+
+
+def run_margins(controller_ids: Sequence[str], mode: str = "ideal", *, amplitude_rad: float = DEFAULT_INJECTION_RAD,
+                model=None, threads: int | None = None) -> list[MarginsRow]:
+    """Linear and measured margins of each controller (the paper's gains) in ``mode``."""
+    from auvmj.calibration import build_model
+    from auvmj.linear.loop import margins_from_response
+    from controllers import make
+
+    check_mode(mode)
+    model = build_model(mode=mode) if model is None else model
+    ctrls = [make(cid) for cid in controller_ids]
+    loops = [mode_loop(c, mode, model) for c in ctrls]
+    lin = [linear_margins(L) for L in loops]
+    omegas = [injection_frequencies(m, L.dt) for m, L in zip(lin, loops)]
+    sigmas = [closed_loop_decay_rate(L) for L in loops]
+    meas = measure_loop(ctrls, mode, model, omegas, amplitude_rad=amplitude_rad, decay_rates=sigmas, threads=threads)
+    rows = []
+    for cid, L, lm, me in zip(controller_ids, loops, lin, meas):
+        pm = margins_from_response(me.omega, me.response)
+        reasons = dict(pm.reasons or {})
+        reasons["disk_margin"] = "python-control's disk_margins takes no measured response; vector_margin instead"
+        if lm.phase_crossover_rad_s == 0.0:
+            reasons["gain_margin"] = ("the linear phase crossover is at w = 0 (positive feedback: L(0) < 0), "
+                                      "which no sine reaches")
+        pm = Margins(pm.gain_margin, pm.phase_margin_deg, pm.delay_margin_s, pm.gain_crossover_rad_s,
+                     pm.phase_crossover_rad_s, vector_margin=pm.vector_margin, reasons=reasons)
+        delta, ok, not_judged = compare(lm, pm, mode)
+        rows.append(MarginsRow(cid, mode, lm, pm, delta, ok, me, frequency_response(L, me.omega), not_judged, L))
+    return rows
+
+
+def _fmt(x: float | None, spec: str) -> str:
+    return "inf" if x is None else format(x, spec)
+
+
+def format_report(rows: Sequence[MarginsRow]) -> str:
+    """The margins table: linear, physical and difference per controller."""
+    lines = [f"{'id':<6} {'mode':<9} {'side':<8} {'GM':>9} {'PM deg':>8} {'DM s':>8} {'w_gc':>8} {'w_pc':>8} "
+             f"{'disk':>6} {'vector':>6}"]
+    for r in rows:
+        for side, m in (("linear", r.linear), ("physical", r.physical)):
+            lines.append(f"{r.id:<6} {r.mode:<9} {side:<8} {_fmt(m.gain_margin, '9.4g')} "
+                         f"{_fmt(m.phase_margin_deg, '8.3f')} {_fmt(m.delay_margin_s, '8.4f')} "
+                         f"{_fmt(m.gain_crossover_rad_s, '8.4f')} {_fmt(m.phase_crossover_rad_s, '8.4f')} "
+                         f"{'' if m.disk_margin is None else format(m.disk_margin, '6.3f'):>6} "
+                         f"{_fmt(m.vector_margin, '6.3f')}")
+        verdict = {True: "within tolerance", False: "OUT OF TOLERANCE", None: "reported (realistic)"}[r.within_tolerance]
+        d = r.delta
+        lines.append(f"{'':<6} {'':<9} {'delta':<8} {_fmt(d['gain_margin'], '9.3g')} {_fmt(d['phase_margin_deg'], '8.3f')} "
+                     f"{_fmt(d['delay_margin_s'], '8.4f')}  {verdict}; injection {r.measurement.amplitude_rad:g} rad, "
+                     f"max step change {r.measurement.max_command_change_rad:.3g} rad "
+                     f"(limit {r.measurement.rate_limit_step_rad:.3g})")
+        for key, why in {**r.linear.reasons, **r.physical.reasons}.items():
+            if key == "disk_margin":
+                continue
+            lines.append(f"{'':<6} {'':<9} note: {key}: {why}")
+    lines.append("The PD (K_pc > 0 on a plant of negative gain) closes a positive-feedback loop: L(0) < 0, its "
+                 "phase crossover is at w = 0, so its gain margin 1/|L(0)| says how far K_pc can grow before the "
+                 "static restoring moment is overcome; |L| < 1 everywhere, so phase and delay margins are infinite.")
+    tol = TOLERANCES
+    lines.append(f"Ideal-mode tolerance: |PM difference| <= {tol['phase_margin_deg']:g} deg, gain and delay margins "
+                 f"within {100 * tol['gain_margin']:g} %.")
+    return "\n".join(lines)
+
+
+def plot_margins(rows: Sequence[MarginsRow], path) -> str:
+    """Nyquist plot per controller: the linear L on a dense grid against the measured points."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(rows), figsize=(4 * len(rows), 4), squeeze=False)
+    for ax, r in zip(axes[0], rows):
+        w = np.geomspace(r.measurement.omega.min() / 2, min(r.measurement.omega.max() * 2, 0.99 * math.pi / r.loop.dt), 600)
+        lin = frequency_response(r.loop, w)
+        ax.plot(lin.real, lin.imag, "-", lw=1, label="linear L")
+        ax.plot(r.measurement.response.real, r.measurement.response.imag, "o", ms=3, label="measured L")
+        ax.plot([-1], [0], "r+", ms=10)
+        ax.add_patch(plt.Circle((0, 0), 1, fill=False, ls=":", lw=0.8))
+        ax.set_title(f"{r.id} ({r.mode})")
+        ax.set_xlabel("Re L")
+        ax.set_ylabel("Im L")
+        lim = 3.0
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
+        ax.set_aspect("equal")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    from pathlib import Path
+
+    out = Path(path)
+    tmp = out.with_name(out.name + ".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(out)
+    return str(out)
+
