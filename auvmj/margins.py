@@ -155,8 +155,8 @@ def measure_loop(controllers: Sequence, mode: str, model, omegas: Sequence[np.nd
             total = skip + fit
             # The step comes after the samples used (k < total), so the reference stays 0 over them;
             # a few steps after it keep the step metrics computable.
-            configs.append(EpisodeConfig(c, 1e-6, duration_s=(total + 3.5) * period,
-                                         step_time_s=(total + 0.25) * period, mode=mode))
+            configs.append(EpisodeConfig(c, 1e-6, duration_s=(total + 4) * period,
+                                         step_time_s=(total + 1) * period, mode=mode))
             plan.append((skip, fit))
             w_all.append(w)
     w_arr = np.array(w_all)
