@@ -251,3 +251,47 @@ def test_sweep_checks_every_amplitude_before_the_first_run(capsys):
         assert "--amplitudes-deg must be finite" in _fails([*argv, "nan"], capsys)
         assert "--amplitudes-deg 95: a pitch step must be smaller than 90 deg" in _fails([*argv, "95"], capsys)
         assert "--duration 1.0005 s is not" in _fails([*argv, "2", "--duration", "1.0005"], capsys)
+
+
+# --- long runs: compact recording, progress -----------------------------------------------------
+
+
+def test_run_reports_progress_and_keeps_only_the_signals():
+    from auvmj.calibration import build_model
+    from auvmj.sim.episode import EpisodeConfig, EpisodeRunner
+
+    runner = EpisodeRunner(EpisodeConfig(make("i_1st"), math.radians(1.0), duration_s=10.0, mode="realistic"),
+                           model=build_model(mode="realistic"))
+    seen = []
+    episode = runner.run(progress=seen.append)
+    assert seen[-1] == 1.0 and seen == sorted(seen) and len(seen) >= 5  # every 2000 physics steps, and the end
+    # what the episode keeps: 5 float64 signals per physics step, nothing else of the recording
+    steps = runner.timing.physics_steps
+    assert sum(a.nbytes for a in episode.signals.values()) == 5 * 8 * (steps + 1)
+    assert all(a.flags.c_contiguous and a.dtype == np.float64 for a in episode.signals.values())
+
+
+def test_progress_shows_on_a_terminal_only(monkeypatch, capsys):
+    import os
+    import sys
+
+    import auvmj.commands._common as common
+
+    # not a terminal (pytest's capture): a run prints only its report
+    assert main(["run", "--controller", "pd", "--duration", "1"]) == 0
+    assert capsys.readouterr().err == ""
+    # a real terminal (a pseudo-terminal), with the few-seconds delay set to zero
+    leader, follower = os.openpty()
+    with os.fdopen(follower, "w") as tty:
+        monkeypatch.setattr(sys, "stderr", tty)
+        monkeypatch.setattr(common, "PROGRESS_AFTER_S", 0.0)
+        assert main(["run", "--controller", "pd", "--duration", "1", "--json"]) == 0  # --json: silent
+        tty.flush()
+        os.set_blocking(leader, False)
+        with pytest.raises(BlockingIOError):
+            os.read(leader, 1000)
+        assert main(["run", "--controller", "pd", "--duration", "1"]) == 0
+        tty.flush()
+        shown = os.read(leader, 10000).decode()
+    os.close(leader)
+    assert "auvmj run: 100 %" in shown

@@ -11,6 +11,7 @@ from auvmj.commands._common import (
     check_output_name,
     parse_sets,
     print_json,
+    progress_printer,
     step_from_degrees,
 )
 from auvmj.errors import InputError
@@ -64,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     )
     model = build_model(mode=args.mode)
     check_episode(config, model, names=EPISODE_FLAGS)
-    episode = run_episode(config, model=model, log_path=args.log)
+    episode = run_episode(config, model=model, log_path=args.log, progress=progress_printer(NAME, quiet=args.json))
     m = episode.metrics
     if args.json:
         print_json({

@@ -90,10 +90,10 @@ def _crossing(tau: np.ndarray, f: np.ndarray, k: int, level: float) -> float:
 
 
 def _first_at_or_above(tau: np.ndarray, f: np.ndarray, level: float) -> float | None:
-    idx = np.flatnonzero(f >= level)
-    if idx.size == 0:
+    above = f >= level
+    k = int(np.argmax(above))  # the first True (argmax of a bool array), without an index array
+    if not above[k]:
         return None
-    k = int(idx[0])
     if k == 0:
         return float(tau[0])
     return _crossing(tau, f, k - 1, level)
@@ -111,11 +111,12 @@ def metrics_from_samples(
 ) -> StepMetrics:
     """The shared core: ``tau`` starts at the step (tau[0] = 0), ``y`` and ``u`` sampled on it."""
     window = float(tau[-1] - tau[0])
-    err = amplitude - y
-    abs_err = np.abs(err)
-    itae = float(np.trapezoid(tau * abs_err, tau))
+    abs_err = np.abs(amplitude - y)  # one full-length temporary at a time: long runs hold millions of samples
     iae = float(np.trapezoid(abs_err, tau))
-    ise = float(np.trapezoid(err * err, tau))
+    ise = float(np.trapezoid(np.square(abs_err), tau))
+    abs_err *= tau
+    itae = float(np.trapezoid(abs_err, tau))
+    del abs_err
     ess = (amplitude - final_value) / amplitude
 
     check_step_amplitude(amplitude)
@@ -138,14 +139,15 @@ def metrics_from_samples(
         t10 = _first_at_or_above(tau, along, 0.1 * yf_mag)
         t90 = _first_at_or_above(tau, along, 0.9 * yf_mag)
         rise = None if t10 is None or t90 is None else t90 - t10
+        del along
         dev = np.abs(y - final_value)
         limit = band * yf_mag
-        outside = np.flatnonzero(dev > limit)
-        if outside.size == 0:
+        outside = dev > limit
+        last = tau.size - 1 - int(np.argmax(outside[::-1]))  # the last sample outside the band, if any
+        if not outside[last]:
             ts = 0.0
-        elif outside[-1] < tau.size - 1:
-            k = int(outside[-1])
-            ts = _crossing(tau, dev, k, limit)
+        elif last < tau.size - 1:
+            ts = _crossing(tau, dev, last, limit)
         settled = ts is not None and (not require_hold or ts <= (1.0 - HOLD_FRACTION) * window)
         if not settled:
             where = "still outside it at the end" if ts is None else (
@@ -206,17 +208,17 @@ def signal_metrics(
     if t.size >= 2 and np.any(np.diff(t) <= 0.0):
         k = int(np.flatnonzero(np.diff(t) <= 0.0)[0])
         raise InputError(f"t must increase strictly; t[{k}] = {t[k]} and t[{k + 1}] = {t[k + 1]}")
-    keep = t >= t_step - 1e-12
-    if np.count_nonzero(keep) < 3:
+    first = int(np.searchsorted(t, t_step - 1e-12))  # t increases: the samples from the step on are a slice
+    if t.size - first < 3:
         raise InputError(f"fewer than 3 samples at or after the step time {t_step} s")
-    tau = t[keep] - t_step
-    ys = y[keep]
+    tau = t[first:] - t_step
+    ys = y[first:]
     return metrics_from_samples(
         tau,
         ys,
         amplitude=float(amplitude),
         final_value=float(ys[-1] if final_value is None else final_value),
-        u=None if u_arr is None else u_arr[keep],
+        u=None if u_arr is None else u_arr[first:],
         band=band,
         require_hold=final_value is None,
     )

@@ -13,7 +13,7 @@ import hashlib
 import json
 import math
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,8 +31,14 @@ from controllers import Controller
 from controllers.discrete import DISCRETISATION, DiscreteController
 
 DEFAULT_DURATION_S = 15.0
-# Every physics step is kept for the metrics; 5 million (83 min at 1 kHz) bounds the memory to ~0.5 GB.
+# Every physics step is kept for the metrics. 5 million (83 min at 1 kHz) bounds a run's memory to
+# about MEMORY_BYTES_PER_STEP bytes per physics step, 0.45 GB at the cap: benchmarks/bench_memory.py
+# measured the Python heap's peak over a whole 300 s ideal-mode run (recording, decoding, metrics) at
+# 85 B/step and the growth of the process's peak RSS at 90 B/step (before the compact recorder: 920 MB
+# for 3.6 million steps, 255 B/step); the episode keeps 40 B/step (its five signals).
 MAX_PHYSICS_STEPS = 5_000_000
+MEMORY_BYTES_PER_STEP = 90
+PROGRESS_STEPS = 2000  # physics steps between progress(fraction) calls
 
 
 class SaturationWarning(AuvmjWarning):
@@ -210,8 +216,11 @@ class EpisodeRunner:
             anti_windup=config.anti_windup,
         )
 
-    def run(self, log_path: str | Path | None = None) -> Episode:
-        """Run one episode; write its MCAP log to ``log_path`` if given (checked before the run starts)."""
+    def run(self, log_path: str | Path | None = None, *, progress: Callable[[float], None] | None = None) -> Episode:
+        """Run one episode; write its MCAP log to ``log_path`` if given (checked before the run starts).
+
+        ``progress(fraction)`` is called about every :data:`PROGRESS_STEPS` physics steps and at the end.
+        """
         config, model, env = self.config, self.model, self.env
         if log_path is not None:
             log_path = check_log_path(log_path)
@@ -234,6 +243,8 @@ class EpisodeRunner:
             # data.time drifts by a nanosecond or so over a few minutes of 1 ms steps.
             period = self.substeps * self.physics_timestep_s
             k = 0
+            total = self.timing.control_steps
+            stride = max(1, PROGRESS_STEPS // self.substeps)
             try:
                 while not timestep.last():
                     obs = timestep.observation
@@ -247,6 +258,8 @@ class EpisodeRunner:
                     action[0] = u
                     timestep = env.step(action)
                     k += 1
+                    if progress is not None and k % stride == 0:
+                        progress(k / total)
             finally:
                 physics.recorder = None
             recorder.close(physics)
@@ -256,11 +269,14 @@ class EpisodeRunner:
                 log.log_step(k * period, theta, ref, float(obs["pitch_rate"][0]), float(action[0]),
                              float(obs["stern_plane_angle"][0]), ref - theta)
             signals = recorder.view()
+            del recorder  # its buffer (32 bytes per physics step) is not needed past this point
             metrics = signal_metrics(
                 signals["t"], signals["theta"], amplitude=config.amplitude_rad, u=signals["delta_cmd"],
                 t_step=config.step_time_s,
             )
             written = log.finish(metrics.to_dict()) if log is not None else None
+            if progress is not None:
+                progress(1.0)
         return Episode(
             config=config,
             control_rate_hz=self.control_rate_hz,
@@ -301,9 +317,15 @@ def write_episode_log(episode: Episode, path: str | Path, *, model=None) -> Path
         return log.finish(episode.metrics.to_dict())
 
 
-def run_episode(config: EpisodeConfig, *, model=None, log_path: str | Path | None = None) -> Episode:
+def run_episode(
+    config: EpisodeConfig,
+    *,
+    model=None,
+    log_path: str | Path | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> Episode:
     """Run one episode (see :class:`EpisodeRunner`); the log path is checked before anything is built."""
     check_mode(config.mode)
     if log_path is not None:
         check_log_path(log_path)
-    return EpisodeRunner(config, model=model).run(log_path)
+    return EpisodeRunner(config, model=model).run(log_path, progress=progress)

@@ -4,8 +4,8 @@ The controller runs at its own rate, several physics steps apart; fidelity is ju
 the physics timestep. The recorder gets that signal from MuJoCo itself: the model's three sensors
 (pitch, pitch rate, stern-plane angle) are given a history buffer of one control period
 (``nsample`` = physics steps per control step), which ``mj_step`` fills in C with time-stamped
-samples; after each control step the recorder copies the raw buffer (one small array copy), and
-decodes all of them at the end, sorting each period's samples by their time stamps. A sensor
+samples; after each control step the recorder copies what it needs of the buffer (one small array
+copy), and decodes all of them at the end, sorting each period's samples by their time stamps. A sensor
 history without a delay does not change what the sensors read or how the model moves.
 """
 
@@ -64,12 +64,25 @@ def check_timestep(model: mujoco.MjModel) -> None:
 
 
 class Recorder:
-    """Raw sensor-history copies, one per control step, and the command held over each."""
+    """The physics-rate signal of one episode, filled from the sensor histories once per control step.
+
+    Interface (the loop's; a batched engine records its own way): ``Recorder(physics, control_steps,
+    substeps)``, attached as ``physics.recorder``, which :meth:`PitchPhysics.step` fills with
+    :meth:`record`; :meth:`close` adds the final state, :meth:`view` returns :data:`RECORD_FIELDS`.
+
+    Memory, per physics step: 32 bytes while recording (one sensor's time stamps, which all three
+    share as they are sampled in the same step, and the three values: the history's headers and the
+    other stamps are not copied) and 40 bytes for the decoded signals, which :meth:`view` fills in
+    blocks (so decoding needs no full-size temporaries) and which the caller keeps once the
+    recorder is dropped. ``benchmarks/bench_memory.py`` measures it.
+    """
+
+    _BLOCK_STEPS = 1 << 16  # physics steps decoded at a time by view()
 
     def __init__(self, physics: PitchPhysics, control_steps: int, substeps: int) -> None:
         m = physics.model.ptr
-        self.substeps = substeps
-        self._adr = []
+        self.substeps = n = substeps
+        adr = []
         for name in SENSORS:
             i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, name)
             if m.sensor_history[i, 0] != substeps:
@@ -77,11 +90,19 @@ class Recorder:
                     f"sensor {name!r} keeps {m.sensor_history[i, 0]} samples, the recorder needs {substeps}: "
                     "build the physics with with_sensor_history()"
                 )
-            self._adr.append(int(m.sensor_historyadr[i]))
-        self.history = np.zeros((control_steps + 1, m.nhistory))
-        self.ctrl = np.zeros(control_steps + 1)
+            adr.append(int(m.sensor_historyadr[i]))
+        # layout of one sensor's buffer: 2 header values, n time stamps, n values (scalar sensor)
+        self.take = np.concatenate([np.arange(adr[0] + 2, adr[0] + 2 + n)]
+                                   + [np.arange(a + 2 + n, a + 2 + 2 * n) for a in adr])
+        self.samples = np.zeros((control_steps, 4 * n))  # per control step: stamps, theta, q, delta
+        self.ctrl = np.zeros(control_steps)
         self.count = 0
         self._final: tuple[float, ...] | None = None
+
+    def record(self, history: np.ndarray) -> None:
+        """Keep what the signals need of the sensor history (``data.history``) after a control step."""
+        np.take(history, self.take, out=self.samples[self.count])
+        self.count += 1
 
     def close(self, physics: PitchPhysics) -> None:
         """Add the state at the end of the last control step (no history holds it yet)."""
@@ -90,26 +111,21 @@ class Recorder:
 
     def view(self) -> dict[str, np.ndarray]:
         """Per physics step: t (s), theta (rad), q (rad/s), delta (rad) and the command in force from t."""
-        n, rows = self.substeps, self.history[: self.count]
-        out: dict[str, np.ndarray] = {}
-        times = None
-        for name, adr in zip(("theta", "q", "delta"), self._adr):
-            # layout of one sensor's buffer: 2 header values, n time stamps, n values (scalar sensor)
-            t = rows[:, adr + 2 : adr + 2 + n]
-            v = rows[:, adr + 2 + n : adr + 2 + 2 * n]
-            order = np.argsort(t, axis=1, kind="stable")
-            t, v = np.take_along_axis(t, order, 1).ravel(), np.take_along_axis(v, order, 1).ravel()
-            if times is None:
-                times = t
-            elif not np.array_equal(times, t):
-                raise PhysicsError(f"sensor histories disagree on their time stamps ({name})")
-            out[name] = v
-        out["t"] = times
-        out["delta_cmd"] = np.repeat(self.ctrl[: self.count], n)
+        n, count = self.substeps, self.count
+        size = n * count + (self._final is not None)
+        out = {name: np.empty(size) for name in RECORD_FIELDS}
+        block = max(1, self._BLOCK_STEPS // n)
+        for start in range(0, count, block):
+            rows = self.samples[start : min(count, start + block)]
+            order = np.argsort(rows[:, :n], axis=1, kind="stable")  # each period's samples by time stamp
+            span = slice(start * n, (start + rows.shape[0]) * n)
+            for j, name in enumerate(("t", "theta", "q", "delta")):
+                out[name][span] = np.take_along_axis(rows[:, j * n : (j + 1) * n], order, 1).ravel()
+        out["delta_cmd"][: n * count].reshape(count, n)[:] = self.ctrl[:count, None]  # held over each period
         if self._final is not None:
             for name, value in zip(RECORD_FIELDS, self._final):
-                out[name] = np.append(out[name], value)
-        return {name: out[name].copy() for name in RECORD_FIELDS}
+                out[name][-1] = value
+        return out
 
 
 class PitchPhysics(dm_mujoco.Physics):
@@ -162,20 +178,21 @@ class PitchPhysics(dm_mujoco.Physics):
             if rec.count >= rec.ctrl.size:
                 raise PhysicsError("recorder full: the episode ran longer than it was sized for")
             rec.ctrl[rec.count] = d.ctrl[self._actuator]
-        t0, state = d.time, self.describe_state()
+        # the state before the steps, for the message if MuJoCo resets it (formatted only then: a string
+        # per step costs several mj_steps)
+        t0, before = d.time, self._state()
         mujoco.mj_step2(m, d)
         if nstep > 1:
             mujoco.mj_step(m, d, nstep - 1)
         mujoco.mj_step1(m, d)
         if rec is not None:
-            rec.history[rec.count] = d.history
-            rec.count += 1
+            rec.record(d.history)
         q, theta = d.qvel[self._qvel_pitch], d.qpos[self._qpos_pitch]
         if self._warning_counts.any():
             # A warning (BADQACC resets the state and its clock) means the state after it is not the run's.
             raise PhysicsError(
                 f"simulation diverged in the {nstep} physics step(s) after t = {t0:.4f} s: {self._warning_text()}"
-                f" (MuJoCo may have reset the state); before them {state}"
+                f" (MuJoCo may have reset the state); before them {self.describe_state(before)}"
             )
         if not abs(q) <= DIVERGED_PITCH_RATE or not math.isfinite(theta):
             raise PhysicsError(f"simulation diverged at t = {d.time:.4f} s: {self.describe_state()}")
@@ -185,9 +202,11 @@ class PitchPhysics(dm_mujoco.Physics):
                  if int(w) < len(self._warning_counts) and self._warning_counts[int(w)]]
         return f"MuJoCo warning {', '.join(names)}"
 
-    def describe_state(self) -> str:
+    def _state(self) -> tuple[float, float, float, float]:
         d = self.data.ptr
-        return (
-            f"theta = {d.qpos[self._qpos_pitch]:.6g} rad, q = {d.qvel[self._qvel_pitch]:.6g} rad/s, "
-            f"delta = {d.qpos[self._qpos_hinge]:.6g} rad, delta_cmd = {d.ctrl[self._actuator]:.6g} rad"
-        )
+        return d.qpos[self._qpos_pitch], d.qvel[self._qvel_pitch], d.qpos[self._qpos_hinge], d.ctrl[self._actuator]
+
+    def describe_state(self, state: tuple[float, float, float, float] | None = None) -> str:
+        """theta, q, delta and delta_cmd now, or of ``state`` (a ``_state()`` taken earlier)."""
+        theta, q, delta, cmd = self._state() if state is None else state
+        return f"theta = {theta:.6g} rad, q = {q:.6g} rad/s, delta = {delta:.6g} rad, delta_cmd = {cmd:.6g} rad"
