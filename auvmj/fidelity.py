@@ -4,7 +4,9 @@ Ideal mode (ideal servo, controller sampled at the physics rate) isolates the ph
 it must agree with the linear metrics within :data:`TOLERANCES`. Realistic mode (the model card's
 servo, a 100 Hz controller) reports its differences and attributes each one to a physical effect by
 switching the effects on one at a time: sampling alone (ideal servo at the realistic rate), the servo
-alone (realistic servo at the physics rate), and saturation of the stern plane.
+alone (realistic servo at the physics rate), and saturation of the stern plane; the servo's share is
+split into its lag (linear: the sampled-data prediction, :mod:`auvmj.linear.sampled`) and its rate
+limit (the rest). Each realistic row also has that prediction (``predicted``) beside the physics.
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ class FidelityRow:
     log_path: Path | None
     causes: dict[str, list[str]] = field(default_factory=dict)
     effects: dict[str, dict[str, float | None]] = field(default_factory=dict)  # see effect_shares()
+    predicted: StepMetrics | None = None  # realistic: the sampled-data linear prediction (auvmj.linear.sampled)
     signals: dict[str, np.ndarray] = field(default_factory=dict, repr=False)  # the physical run, per physics step
 
     def to_json(self) -> dict:
@@ -71,7 +74,7 @@ class FidelityRow:
                 out["peak_deflection"] = None
             return out
 
-        return {
+        out = {
             "id": self.id,
             "mode": self.mode,
             "linear": pick(self.linear),
@@ -84,23 +87,38 @@ class FidelityRow:
             "causes": {k: v for k, v in self.causes.items() if v},
             "effects": self.effects,
         }
+        if self.predicted is not None:
+            out["predicted"] = pick(self.predicted)
+            out["physical_minus_predicted"] = metric_deltas(self.predicted, self.physical)
+        return out
 
 
 EFFECTS = ("sampling", "servo", "model")
+# The servo's effect split: its lag (linear, from the sampled-data prediction) and its rate limit
+# (the rest: nonlinear, only on the vehicle).
+SERVO_PARTS = ("lag", "rate_limit")
 
 
-def effect_shares(linear: StepMetrics, ideal: Episode, sampling_only: Episode, servo_only: Episode) -> dict:
+def effect_shares(linear: StepMetrics, ideal: Episode, sampling_only: Episode, servo_only: Episode,
+                  lag_only: StepMetrics | None = None, no_servo: StepMetrics | None = None) -> dict:
     """Each physical effect's change to each compared metric, on its own.
 
     ``sampling``: ideal servo at the realistic rate against the ideal run; ``servo``: the realistic
     servo at the physics rate against the ideal run; ``model``: the ideal run against the linear
-    model. None where a run did not settle.
+    model. With the sampled-data predictions at the physics rate with the lag (``lag_only``) and
+    without it (``no_servo``), the servo splits into ``lag`` (lag_only - no_servo, linear) and
+    ``rate_limit`` (servo - lag: what the vehicle's servo does beyond its lag). None where a run did
+    not settle.
     """
     runs = {"sampling": (sampling_only.metrics, ideal.metrics), "servo": (servo_only.metrics, ideal.metrics),
             "model": (ideal.metrics, linear)}
-    return {
+    out = {
         effect: {key: _diff(getattr(a, key), getattr(b, key)) for key in COMPARED} for effect, (a, b) in runs.items()
     }
+    if lag_only is not None and no_servo is not None:
+        out["lag"] = {key: _diff(getattr(lag_only, key), getattr(no_servo, key)) for key in COMPARED}
+        out["rate_limit"] = {key: _diff(out["servo"][key], out["lag"][key]) for key in COMPARED}
+    return out
 
 
 def _attribute(linear: StepMetrics, realistic: Episode, shares: dict, limit_rad: float) -> dict[str, list[str]]:
@@ -110,6 +128,8 @@ def _attribute(linear: StepMetrics, realistic: Episode, shares: dict, limit_rad:
     names = {
         "sampling": f"sampling at {realistic.control_rate_hz:g} Hz with a zero-order hold",
         "servo": "servo lag and rate limit",
+        "lag": "servo lag (linear: the sampled-data prediction)",
+        "rate_limit": "servo rate limit (nonlinear)",
         "model": "the physical model itself (as in ideal mode)",
     }
     units = {"overshoot_pct": " pp", "settling_time_s": " s", "steady_state_error": ""}
@@ -120,7 +140,9 @@ def _attribute(linear: StepMetrics, realistic: Episode, shares: dict, limit_rad:
         if total is None or abs(total) < floors[key]:
             causes[key] = []
             continue
-        parts = [(effect, shares[effect][key]) for effect in EFFECTS if shares[effect][key] is not None]
+        split = all(part in shares for part in SERVO_PARTS)
+        effects = [e for e in EFFECTS if not (split and e == "servo")] + (list(SERVO_PARTS) if split else [])
+        parts = [(effect, shares[effect][key]) for effect in effects if shares[effect][key] is not None]
         scale = max([abs(total)] + [abs(v) for _, v in parts])
         found = [
             f"{names[effect]} ({v:+.3g}{units[key]})"
@@ -196,6 +218,7 @@ def run_fidelity(
         log_paths=[logs.get(k) for k in keys], progress=progress,
     )))
     rows: list[FidelityRow] = []
+    predict = _predictor(models["realistic"], amplitude_rad, duration_s) if "realistic" in modes else None
     for mode in modes:
         for c in controllers:
             ep = episodes[mode, c.id]
@@ -207,12 +230,37 @@ def run_fidelity(
                 control_rate_hz=ep.control_rate_hz, saturated=ep.saturated, log_path=ep.log_path,
                 signals=ep.signals,
             )
+            if mode == "realistic":
+                row.predicted = predict(c, realistic_rate_hz, True)
             if mode == "realistic" and attribute:
+                physics_rate = 1.0 / models["realistic"].timestep
                 row.effects = effect_shares(linear, episodes["ideal", c.id], episodes["sampling", c.id],
-                                            episodes["servo", c.id])
+                                            episodes["servo", c.id], lag_only=predict(c, physics_rate, True),
+                                            no_servo=predict(c, physics_rate, False))
                 row.causes = _attribute(linear, ep, row.effects, models["realistic"].deflection_limit_rad)
             rows.append(row)
     return rows
+
+
+def _predictor(model, amplitude_rad: float, duration_s: float):
+    """``predict(controller, rate_hz, lag)``: the sampled-data linear prediction on ``model``'s grid
+    (:mod:`auvmj.linear.sampled`), with the hull stepped the way the vehicle steps it (its calibrated
+    coefficients in MuJoCo's implicitfast step) and the deflection clamp; the servo lag if ``lag``."""
+    from auvmj.calibration import _sampled_pitch_model
+    from auvmj.linear.sampled import predicted_metrics
+    from auvmj.sim.environment import substeps
+
+    dt, co = model.timestep, model.params.coefficients
+    hull = _sampled_pitch_model(co.a1, co.a0, co.b, dt)
+    tau = model.vehicle.servo.time_constant_s
+
+    def predict(controller: Controller, rate_hz: float, lag: bool) -> StepMetrics:
+        return predicted_metrics(controller, amplitude_rad, duration_s=duration_s,
+                                 control_period_s=substeps(rate_hz, dt) * dt, sample_s=dt,
+                                 servo_time_constant_s=tau if lag else 0.0, limit_rad=model.deflection_limit_rad,
+                                 hull_step=hull)
+
+    return predict
 
 
 def _fmt(value: float | None, spec: str, missing: str = "n/a") -> str:
@@ -256,12 +304,22 @@ def format_report(rows: list[FidelityRow], amplitude_rad: float) -> str:
             for key in COMPARED:
                 if r.causes.get(key):
                     lines.append(f"  {r.id} {names[key]}: " + "; ".join(r.causes[key]))
+    predicted = [r for r in rows if r.predicted is not None]
+    if predicted:
+        lines += ["", "Realistic mode against its linear prediction (sampled-data: servo lag, zero-order hold, Tustin "
+                  "controller, deflection clamp; no rate limit):"]
+        for r in predicted:
+            p, f = r.predicted, r.physical
+            lines.append(f"  {r.id:<6} overshoot predicted {_fmt(p.overshoot_pct, '.3f')} %, physical "
+                         f"{_fmt(f.overshoot_pct, '.3f')} %; settling time predicted "
+                         f"{_fmt(p.settling_time_s, '.4f', 'unsettled')} s, physical "
+                         f"{_fmt(f.settling_time_s, '.4f', 'unsettled')} s")
     sized = [r for r in rows if r.effects]
     if sized:
         lines += ["", "Each effect on its own (overshoot pp, settling time s):"]
         for r in sized:
             parts = []
-            for effect in EFFECTS:
+            for effect in EFFECTS + tuple(p for p in SERVO_PARTS if p in r.effects):
                 e = r.effects[effect]
                 parts.append(f"{effect} {_fmt(e['overshoot_pct'], '+.3f')} pp, {_fmt(e['settling_time_s'], '+.3f')} s")
             lines.append(f"  {r.id:<6} " + "; ".join(parts))

@@ -71,7 +71,7 @@ def test_the_main_job_passes_end_to_end(tmp_path, capsys):
     assert main(["fidelity", "--log-dir", str(tmp_path)]) == 0
     report = capsys.readouterr().out
     assert report.count(" ok") == 5 and "OUT OF TOLERANCE" not in report
-    assert "servo lag and rate limit" in report
+    assert "servo rate limit" in report and "servo lag" in report
     assert len(list(tmp_path.glob("*.mcap"))) == 10
 
 
