@@ -2,6 +2,9 @@
 
 import sys
 
-from auvmj.cli import main
+try:
+    from auvmj.cli import main
+except KeyboardInterrupt:  # Ctrl-C while the interpreter imports the CLI: no traceback
+    sys.exit(130)
 
 sys.exit(main())

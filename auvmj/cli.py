@@ -1,21 +1,40 @@
 """The ``auvmj`` command line: discovers sub-commands in :mod:`auvmj.commands`.
 
-Errors we raise on purpose (:class:`auvmj.errors.AuvmjError`) print as one line on stderr and exit 2;
-Ctrl-C exits 130. Anything else is a bug and keeps its traceback.
+One error policy for every command, as exit statuses:
+
+- 0 success; 1 a check the user asked for failed (fidelity out of tolerance, a written model that
+  misses its tolerances, an infeasible tuning); the command says which on stderr.
+- 2 bad input or a fault the user can fix: an :class:`auvmj.errors.AuvmjError` (bad values, an
+  unwritable or odd path, a full disk, a corrupt log), an operating-system error about a path
+  (see :data:`auvmj.outputs.USER_ERRNOS`), or standard output that cannot be written. One line on
+  stderr, ``auvmj COMMAND: error: ...``.
+- 128 + the signal when interrupted: 130 for SIGINT (Ctrl-C), 143 for SIGTERM, 129 for SIGHUP.
+  SIGTERM and SIGHUP raise :class:`auvmj.errors.Interrupted` (a KeyboardInterrupt), so they unwind
+  as Ctrl-C does: ``finally`` blocks run and an unfinished log is removed (see
+  :mod:`auvmj.interrupts`). 141 (SIGPIPE) when the
+  reader of standard output went away (``auvmj table --json | head -1``): quietly, like Unix tools.
+- 3 a bug: one line, ``auvmj: internal error: TYPE: MESSAGE``; ``AUVMJ_DEBUG=1`` adds the traceback.
+
+A user never sees a traceback otherwise. This module imports only the standard library at the top,
+so that Ctrl-C during start-up lands in :func:`main`'s handler (the commands import the rest).
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
-import pkgutil
+import contextlib
+import os
 import re
+import signal
 import sys
-import warnings
 from collections.abc import Sequence
 
-from auvmj import __version__, commands
-from auvmj.errors import AuvmjError, AuvmjWarning
+EXIT_OK = 0
+EXIT_CHECK_FAILED = 1
+EXIT_BAD_INPUT = 2
+EXIT_INTERNAL = 3
+EXIT_BROKEN_PIPE = 128 + signal.SIGPIPE
+DEBUG_VARIABLE = "AUVMJ_DEBUG"
 
 
 # argparse takes only -5 and -.5 for negative numbers (its _negative_number_matcher); anything else
@@ -34,12 +53,19 @@ class Parser(argparse.ArgumentParser):
 
 
 def _command_modules():
+    import importlib
+    import pkgutil
+
+    from auvmj import commands
+
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda i: i.name):
         if not info.name.startswith("_"):
             yield importlib.import_module(f"{commands.__name__}.{info.name}")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from auvmj import __version__
+
     parser = Parser(
         prog="auvmj",
         description="AUV pitch control: the paper's linear study and a calibrated MuJoCo testbed.",
@@ -54,28 +80,130 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _silence_stdout() -> None:
+    """Point standard output at /dev/null, so the interpreter's last flush of what could not be
+    written does not print "Exception ignored ..." at exit."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+
+
+class _WatchedStream:
+    """Standard output as the command sees it, remembering the error a write or flush raised, so
+    that the error is reported as being about standard output."""
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+        self.failure: OSError | None = None
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except OSError as exc:
+            self.failure = exc
+            raise
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except OSError as exc:
+            self.failure = exc
+            raise
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
+
+
+def _say(line: str) -> None:
+    with contextlib.suppress(OSError, ValueError):
+        print(line, file=sys.stderr, flush=True)
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    from auvmj.interrupts import signals_unwind
+
+    prefix = "auvmj"
+    stdout = sys.stdout = _WatchedStream(sys.stdout)
+    try:
+        with signals_unwind():
+            try:
+                parser = build_parser()
+                args = parser.parse_args(argv)
+                prefix = f"auvmj {args.command}"
+                code = _run_command(args, prefix)
+                stdout.flush()
+                return code
+            except SystemExit:  # argparse: --help, --version, a usage error (exit 2, its own message)
+                raise
+            except BaseException as exc:  # noqa: BLE001 - this is the one place that decides
+                return _report(exc, prefix, stdout)
+    finally:
+        sys.stdout = stdout._stream
+
+
+def _run_command(args: argparse.Namespace, prefix: str) -> int:
+    import warnings
+
+    from auvmj.errors import AuvmjWarning
+
     show = warnings.showwarning
 
     def show_ours(message, category, filename, lineno, file=None, line=None):
         if issubclass(category, AuvmjWarning):
-            print(f"auvmj {args.command}: warning: {message}", file=sys.stderr, flush=True)
+            _say(f"{prefix}: warning: {message}")
         else:
             show(message, category, filename, lineno, file, line)
 
     warnings.showwarning = show_ours
     try:
         return int(args._run(args) or 0)
-    except AuvmjError as exc:
-        print(f"auvmj {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"auvmj {args.command}: interrupted", file=sys.stderr)
-        return 130
     finally:
         warnings.showwarning = show
+
+
+def _report(exc: BaseException, prefix: str, stdout: _WatchedStream) -> int:
+    """Print the one line for ``exc`` and return the exit status (see the module docstring)."""
+    from auvmj.errors import AuvmjError, Interrupted
+    from auvmj.outputs import USER_ERRNOS, cause
+
+    if isinstance(exc, Interrupted):
+        _say(f"{prefix}: interrupted ({exc.name})")
+        return 128 + exc.signum
+    if isinstance(exc, KeyboardInterrupt):
+        _say(f"{prefix}: interrupted")
+        return 128 + signal.SIGINT
+    if isinstance(exc, BrokenPipeError):
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
+    if isinstance(exc, AuvmjError):
+        notes = "; ".join(getattr(exc, "__notes__", ()))
+        _say(_one_line(f"{prefix}: error: {exc}" + (f" ({notes})" if notes else "")))
+        return EXIT_BAD_INPUT
+    if isinstance(exc, OSError):
+        if exc is stdout.failure:
+            _silence_stdout()
+            _say(_one_line(f"{prefix}: error: cannot write to standard output: {cause(exc)}"))
+            return EXIT_BAD_INPUT
+        if exc.errno in USER_ERRNOS:
+            where = "" if exc.filename is None else f"{exc.filename!s}: "
+            _say(_one_line(f"{prefix}: error: {where}{cause(exc)}"))
+            return EXIT_BAD_INPUT
+    if not isinstance(exc, Exception):  # SystemExit is re-raised above; GeneratorExit and the like
+        raise exc
+    if os.environ.get(DEBUG_VARIABLE, "") not in ("", "0"):
+        import traceback
+
+        with contextlib.suppress(OSError, ValueError):
+            traceback.print_exception(exc, file=sys.stderr)
+    _say(_one_line(
+        f"auvmj: internal error: {type(exc).__name__}: {exc} ({DEBUG_VARIABLE}=1 shows the traceback)"
+    ))
+    return EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

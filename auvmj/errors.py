@@ -23,3 +23,18 @@ class AuvmjWarning(UserWarning):
 
 class LogFormatError(AuvmjError):
     """An MCAP log is truncated, corrupt, or not an auvmj run log."""
+
+
+class OutputError(AuvmjError):
+    """A file auvmj was asked to write cannot be written (full disk, read-only, gone); the message
+    names the path and the operating system's cause. Nothing is left half-written under the name."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised where the program is (see :mod:`auvmj.cli`), so that it unwinds as
+    Ctrl-C does: ``finally`` blocks run and an unfinished log is removed. ``signum`` is the signal."""
+
+    def __init__(self, signum: int, name: str) -> None:
+        super().__init__(name)
+        self.signum = signum
+        self.name = name

@@ -25,6 +25,12 @@ def require_finite(name: str, value: float) -> float:
     return x
 
 
+# The linear layer multiplies the coefficients with each other and with gains (closed-loop
+# polynomials, the tuning recipes' squares such as (a1 - z)^2 / 4b): beyond this size those products
+# leave float64's range (1.8e308), so such a plant is refused where it is made.
+MAX_COEFFICIENT = 1e100
+
+
 @dataclass(frozen=True)
 class PitchPlant:
     """b / (s^2 + a1 s + a0), coefficients in 1/s^2 (b, a0) and 1/s (a1)."""
@@ -35,7 +41,13 @@ class PitchPlant:
 
     def __post_init__(self) -> None:
         for name in ("b", "a1", "a0"):
-            object.__setattr__(self, name, require_finite(name, getattr(self, name)))
+            value = require_finite(name, getattr(self, name))
+            if abs(value) > MAX_COEFFICIENT:
+                raise InputError(
+                    f"{name} = {value:g} is beyond +-{MAX_COEFFICIENT:g}: the linear model's products of "
+                    "coefficients would overflow float64"
+                )
+            object.__setattr__(self, name, value)
 
     @property
     def num(self) -> np.ndarray:

@@ -33,11 +33,18 @@ Metadata records (MCAP metadata: name -> {str: str}), in this order:
 - ``auvmj.status`` (writer, last): ``status`` = ``complete`` | ``incomplete``, ``steps``,
   ``end_time_ns``, and for an incomplete run ``error`` (exception type and message).
 
-Atomicity: the file is written as ``PATH.partial`` beside PATH and renamed to PATH only when
-complete, so PATH is never half-written. Leaving the ``with`` block by ``KeyboardInterrupt`` removes
-the partial file (no log at all); by any other exception writes a complete, readable MCAP marked
-``incomplete`` at ``NAME.incomplete.mcap`` and lets the exception propagate. A successful finish
-removes a stale ``NAME.incomplete.mcap`` of an earlier failed run.
+Atomicity: each writer writes its own temporary file beside PATH (``.NAME.<random>.partial``, see
+:mod:`auvmj.outputs`) and renames it to PATH only when complete, so PATH is never half-written and
+two runs on one PATH both end with one complete log (the later rename wins). An existing PATH is
+refused when the writer starts unless ``overwrite=True``. Leaving the ``with`` block by
+``KeyboardInterrupt`` (Ctrl-C, and SIGTERM/SIGHUP in the CLI, see :class:`auvmj.errors.Interrupted`)
+removes the temporary file (no log at all). A write error (a full disk, a vanished directory) stops
+the run at the first failed write with an :class:`~auvmj.errors.OutputError` naming PATH and the
+cause, and removes the temporary file; the Foxglove SDK, which only logs such errors, is kept from
+printing a warning per message. Any other exception writes a complete, readable MCAP marked
+``incomplete`` at ``NAME.incomplete.mcap`` (not over a file of that name that is not an auvmj log)
+and lets the exception propagate. A successful finish removes a stale ``NAME.incomplete.mcap`` only
+if it is an auvmj log marked incomplete.
 
 Speed: :meth:`RunLogWriter.log_step` only appends seven floats to a buffer (well under 1 us); every
 ``block_steps`` steps and at the end the block is encoded with numpy (protobuf transforms from a
@@ -52,9 +59,9 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
 import platform
-import tempfile
 from array import array
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
@@ -63,7 +70,9 @@ from pathlib import Path
 
 import numpy as np
 
-from auvmj.errors import InputError
+from auvmj.errors import InputError, OutputError
+from auvmj.interrupts import deferred
+from auvmj.outputs import check_output_file, output_error, temporary_file
 from auvmj.plant import require_finite
 
 LOG_FORMAT = "auvmj-runlog/1"
@@ -90,7 +99,6 @@ VERSIONED_PACKAGES = (
     "auvmj", "numpy", "scipy", "control", "mujoco", "dm-control", "mcap", "foxglove-sdk", "orjson",
 )
 
-PARTIAL_SUFFIX = ".partial"
 INCOMPLETE_SUFFIX = ".incomplete.mcap"
 DEFAULT_BLOCK_STEPS = 16384  # steps buffered before encoding: ~1 MiB of samples, ~5 MiB of messages
 
@@ -151,36 +159,14 @@ def incomplete_path(path: str | os.PathLike) -> Path:
     return p.with_name(p.name[: -len(".mcap")] + INCOMPLETE_SUFFIX)
 
 
-def check_log_path(path: str | os.PathLike) -> Path:
+def check_log_path(path: str | os.PathLike, *, overwrite: bool = False, flag: str = "log path") -> Path:
     """Check that a log can be written at ``path`` (call it before simulating); return it as a Path.
 
-    Raises :class:`InputError` if the name does not end in ``.mcap``, names a directory, or its
-    directory is missing or not writable (tested by creating and removing a probe file there).
+    See :func:`auvmj.outputs.check_output_file`: the name must end in ``.mcap``, its directory must
+    exist and take new files, and an existing file is refused unless ``overwrite``. ``flag`` names
+    the path in messages (``--log`` in the CLI).
     """
-    try:
-        p = Path(path)
-    except TypeError:
-        raise InputError(f"log path must be a file path, got {path!r}") from None
-    if str(path) == "":
-        raise InputError("log path is empty; expected a file name ending in .mcap")
-    if not p.name.endswith(".mcap"):
-        raise InputError(f"log path {str(p)!r} must end in .mcap")
-    if p.name == ".mcap":
-        raise InputError(f"log path {str(p)!r} has no name before .mcap")
-    if p.is_dir():
-        raise InputError(f"log path {str(p)!r} is a directory; expected a file name ending in .mcap")
-    parent = p.parent
-    if not parent.exists():
-        raise InputError(f"log directory {str(parent)!r} does not exist (log path {str(p)!r})")
-    if not parent.is_dir():
-        raise InputError(f"{str(parent)!r} is not a directory (log path {str(p)!r})")
-    try:
-        fd, probe = tempfile.mkstemp(dir=parent, prefix=".auvmj-probe-", suffix=".tmp")
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise InputError(f"cannot write a log in {str(parent)!r}: {exc.strerror or exc}") from None
-    return p
+    return check_output_file(path, flag=flag, suffix=".mcap", overwrite=overwrite)
 
 
 def _check_metadata(metadata: Mapping[str, Mapping[str, str]]) -> dict[str, dict[str, str]]:
@@ -393,6 +379,50 @@ def _scene_update(geometry: LogGeometry) -> object:
 # --- The writer ----------------------------------------------------------------------------------
 
 
+class _Sink:
+    """The file the SDK writes through. The SDK only logs a failed write and carries on, so the
+    first OSError is kept here, with its errno, for :class:`RunLogWriter` to stop on."""
+
+    def __init__(self, file) -> None:
+        self.file = file
+        self.error: OSError | None = None
+
+    def write(self, data) -> int:
+        try:
+            return self.file.write(data)
+        except OSError as exc:
+            self._failed(exc)
+            raise
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self.file.seek(offset, whence)
+
+    def flush(self) -> None:
+        try:
+            self.file.flush()
+        except OSError as exc:
+            self._failed(exc)
+            raise
+
+    def _failed(self, exc: OSError) -> None:
+        if self.error is None:
+            self.error = exc
+            _SdkWriteWarnings.failing += 1
+
+
+class _SdkWriteWarnings(logging.Filter):
+    """Drops the SDK's "error logging message" warnings (one per message after a failed write)
+    while one of our sinks has failed: that error is reported once, by the writer, instead."""
+
+    failing = 0  # sinks with an error whose writer is still open
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not (self.failing and "error logging message" in record.getMessage())
+
+
+logging.getLogger("foxglove.log_sink_set").addFilter(_SdkWriteWarnings())
+
+
 class RunLogWriter:
     """Writes one run's MCAP log; use it as a context manager and call :meth:`finish` at the end.
 
@@ -400,8 +430,9 @@ class RunLogWriter:
     ...     for each control step: log.log_step(t, theta, theta_ref, q, delta_cmd, delta, error)
     ...     log.finish(metrics.to_dict())
 
-    The constructor checks the path (:func:`check_log_path`) and the metadata and opens
-    ``PATH.partial``, so a bad path fails before the simulation starts.
+    The constructor checks the path (:func:`check_log_path`; an existing file only with
+    ``overwrite``) and the metadata and opens its own temporary file beside PATH, so a bad path
+    fails before the simulation starts. See the module docstring for what each way out leaves.
     """
 
     def __init__(
@@ -411,6 +442,7 @@ class RunLogWriter:
         geometry: LogGeometry,
         metadata: Mapping[str, Mapping[str, str]],
         block_steps: int = DEFAULT_BLOCK_STEPS,
+        overwrite: bool = False,
     ) -> None:
         from foxglove.channels import SceneUpdateChannel
         from foxglove.mcap import MCAPCompression, MCAPWriteOptions
@@ -418,40 +450,47 @@ class RunLogWriter:
 
         import foxglove
 
-        self.path = check_log_path(path)
+        self.path = check_log_path(path, overwrite=overwrite)
         if not isinstance(geometry, LogGeometry):
             raise InputError(f"geometry must be a LogGeometry, got {type(geometry).__name__}")
         if not (isinstance(block_steps, int) and block_steps >= 1):
             raise InputError(f"block_steps must be an integer >= 1, got {block_steps!r}")
         records = _check_metadata(metadata)
         self.geometry = geometry
-        self._partial = self.path.with_name(self.path.name + PARTIAL_SUFFIX)
         self._block_values = block_steps * (1 + len(STATE_FIELDS))
         self._buffer = array("d")  # t_s then the state fields, step after step
         self._steps = 0
         self._last_ns = -1
         self._finished = False
         self._closed = False
+        self._partial: Path | None = None
+        self._file = self._sink = self._writer = None
 
         self._context = foxglove.Context()
         # lz4: a third of the per-step cost of zstd for 40 % more bytes (benchmarks/bench_log_write.py)
         options = MCAPWriteOptions(compression=MCAPCompression.Lz4, compression_threads=0)
+        versions = software_versions()
         try:
-            self._writer = foxglove.open_mcap(
-                self._partial, allow_overwrite=True, context=self._context, writer_options=options
-            )
-        except Exception as exc:
-            raise InputError(f"cannot open the log file {str(self._partial)!r}: {exc}") from None
-        try:
-            schema = FrameTransforms.get_schema()
-            self._tf = foxglove.Channel(TOPIC_TF, schema=schema, message_encoding="protobuf", context=self._context)
-            self._state = foxglove.Channel(TOPIC_STATE, schema=state_json_schema(), context=self._context)
-            scene = SceneUpdateChannel(TOPIC_SCENE, context=self._context)
-            self._writer.write_metadata(META_LOG, self._log_record())
-            self._writer.write_metadata(META_VERSIONS, software_versions())
-            for name, record in records.items():
-                self._writer.write_metadata(name, record)
-            scene.log(_scene_update(geometry), log_time=0)
+            with deferred():  # SDK calls write through Python (see auvmj.interrupts)
+                try:
+                    fd, self._partial = temporary_file(self.path)
+                except OSError as exc:
+                    raise output_error(self.path, exc, "the log") from None
+                self._file = os.fdopen(fd, "wb")
+                self._sink = _Sink(self._file)
+                self._writer = foxglove.open_mcap(self._sink, context=self._context, writer_options=options)
+                schema = FrameTransforms.get_schema()
+                self._tf = foxglove.Channel(
+                    TOPIC_TF, schema=schema, message_encoding="protobuf", context=self._context
+                )
+                self._state = foxglove.Channel(TOPIC_STATE, schema=state_json_schema(), context=self._context)
+                scene = SceneUpdateChannel(TOPIC_SCENE, context=self._context)
+                self._writer.write_metadata(META_LOG, self._log_record())
+                self._writer.write_metadata(META_VERSIONS, versions)
+                for name, record in records.items():
+                    self._writer.write_metadata(name, record)
+                scene.log(_scene_update(geometry), log_time=0)
+            self._check_writes()
         except BaseException:
             self._discard()
             raise
@@ -519,14 +558,28 @@ class RunLogWriter:
         delta = state[:, STATE_FIELDS.index("delta")]
         transforms = encode_transforms(time_ns, theta, delta, self.geometry)
         states = encode_states(state)
-        log_tf, log_state = self._tf.base.log, self._state.base.log
-        for ns, tf_msg, state_msg in zip(time_ns.tolist(), transforms, states):
-            log_tf(tf_msg, ns)
-            log_state(state_msg, ns)
+        log_tf, log_state, sink = self._tf.base.log, self._state.base.log, self._sink
+        with deferred():  # a signal waits for the end of the block (tens of ms)
+            for ns, tf_msg, state_msg in zip(time_ns.tolist(), transforms, states):
+                log_tf(tf_msg, ns)
+                log_state(state_msg, ns)
+                if sink.error is not None:
+                    break
+        self._check_writes()
         self._steps += len(states)
         self._last_ns = int(time_ns[-1])
 
+    def _check_writes(self) -> None:
+        """Raise the first failed write as an OutputError naming PATH (see :class:`_Sink`)."""
+        if self._sink is not None and self._sink.error is not None:
+            raise output_error(self.path, self._sink.error, "the log")
+
     def _write_end(self, metrics: dict[str, str] | None, error: str | None) -> None:
+        with deferred():
+            self._write_records(metrics, error)
+        self._check_writes()
+
+    def _write_records(self, metrics: dict[str, str] | None, error: str | None) -> None:
         if metrics:
             self._writer.write_metadata(META_METRICS, metrics)
         status = {
@@ -539,54 +592,91 @@ class RunLogWriter:
         self._writer.write_metadata(META_STATUS, dict(sorted(status.items())))
 
     def _close(self) -> None:
-        if not self._closed:
-            self._closed = True
-            for channel in (self._tf, self._state):
-                channel.close()
-            self._writer.close()
+        """Finish the MCAP and the file (flushed and synced to disk); an OutputError if a write failed."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            with deferred():
+                for channel in (self._tf, self._state):
+                    channel.close()
+                self._writer.close()
+        except Exception:
+            self._check_writes()  # the SDK's "write after a failed write" hides the real cause
+            raise
+        self._check_writes()
+        try:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+        except OSError as exc:
+            raise output_error(self.path, exc, "the log") from None
+
+    def _rename(self, target: Path) -> None:
+        try:
+            os.replace(self._partial, target)
+        except OSError as exc:
+            raise output_error(target, exc, "the log") from None
+        self._partial = None
 
     def _discard(self) -> None:
-        """Close and remove the partial file; never raises."""
-        try:
-            self._closed = True
-            self._writer.close()
-        except Exception:
-            pass
-        try:
-            self._partial.unlink(missing_ok=True)
-        except OSError:
-            pass
+        """Close and remove the temporary file; never raises."""
+        self._closed = True
+        if self._sink is not None and self._sink.error is not None:
+            self._sink.error = None
+            _SdkWriteWarnings.failing -= 1
+        with deferred():
+            for close in (getattr(self._writer, "close", None), getattr(self._file, "close", None)):
+                if close is not None:
+                    with contextlib.suppress(Exception):
+                        close()
+        if self._partial is not None:
+            with contextlib.suppress(OSError):
+                self._partial.unlink(missing_ok=True)
+            self._partial = None
 
     def finish(self, metrics: Mapping[str, object]) -> Path:
         """Write the remaining steps, the metrics and status ``complete``; move the file to PATH."""
         if self._finished or self._closed:
             raise RuntimeError("RunLogWriter.finish() called twice or after the log was closed")
         record = _metrics_record(metrics)
-        self._flush()
-        self._write_end(record, None)
-        self._close()
-        os.replace(self._partial, self.path)
+        try:
+            self._flush()
+            self._write_end(record, None)
+            self._close()
+            self._rename(self.path)
+        except OutputError:
+            self._discard()
+            raise
         self._finished = True
-        with contextlib.suppress(OSError):  # a stale log of an earlier failed run; PATH supersedes it
-            incomplete_path(self.path).unlink(missing_ok=True)
+        stale = incomplete_path(self.path)
+        if _is_auvmj_log(stale, status=STATUS_INCOMPLETE):  # an earlier failed run's; PATH supersedes it
+            with contextlib.suppress(OSError):
+                stale.unlink()
         return self.path
 
     def _fail(self, exc: BaseException) -> Path | None:
         """Complete the file as ``incomplete`` at NAME.incomplete.mcap; on trouble, remove it."""
         error = f"{type(exc).__name__}: {exc}"
+        target = incomplete_path(self.path)
         try:
+            if target.exists() and not _is_auvmj_log(target):
+                self._discard()
+                exc.add_note(f"auvmj: no incomplete run log kept: {target} exists and is not an auvmj log")
+                return None
             try:
                 self._flush()
+            except OutputError:
+                raise
             except Exception as flush_exc:
                 error += f" (the last buffered steps were not logged: {type(flush_exc).__name__}: {flush_exc})"
             self._write_end(None, error)
             self._close()
-            target = incomplete_path(self.path)
-            os.replace(self._partial, target)
+            self._rename(target)
             return target
         except Exception as write_exc:
             self._discard()
-            exc.add_note(f"auvmj: the incomplete run log could not be written: {type(write_exc).__name__}: {write_exc}")
+            exc.add_note(f"auvmj: the incomplete run log could not be written: {write_exc}")
             return None
         except BaseException:
             self._discard()
@@ -603,13 +693,18 @@ class RunLogWriter:
             target = self._fail(missing)
             kept = f"the log was marked incomplete: {target}" if target else "no log was kept"
             raise RuntimeError(f"RunLogWriter.finish() was not called; {kept}")
-        if isinstance(exc, KeyboardInterrupt):
+        if isinstance(exc, (KeyboardInterrupt, OutputError)) or self._closed:
             self._discard()
             return False
-        if not self._closed:
-            target = self._fail(exc)
-            if target is not None:
-                exc.add_note(f"auvmj: incomplete run log written to {target}")
-        else:
-            self._discard()
+        target = self._fail(exc)
+        if target is not None:
+            exc.add_note(f"auvmj: incomplete run log written to {target}")
         return False
+
+
+def _is_auvmj_log(path: Path, status: str | None = None) -> bool:
+    """Whether ``path`` is a regular file holding an auvmj run log (with ``status``, if given)."""
+    from auvmj.runlog_read import read_status
+
+    found = read_status(path)
+    return found is not None and (status is None or found.get("status") == status)

@@ -1,20 +1,28 @@
 """Reading a run log back (the layout is described in :mod:`auvmj.runlog`).
 
-:func:`read_run_log` checks the container before trusting any of it: the MCAP magic at both ends,
-the footer, and the CRCs of the data and summary sections (so a truncated or bit-flipped file is
-caught before a parser meets it), then reads the records with :func:`mcap.reader.make_reader` and
-checks that the file is an auvmj run log whose message counts match its status record. Every
-problem is a :class:`~auvmj.errors.LogFormatError` naming the file and what is wrong; a missing or
-unreadable path is an :class:`~auvmj.errors.InputError`.
+:func:`read_run_log` reads only regular files (a FIFO, a device or a directory is refused at once,
+without opening it for reading). It checks the container before trusting any of it: the MCAP magic
+at both ends, the footer, and the CRCs of the data and summary sections (so a truncated or
+bit-flipped file is caught before a parser meets it), then reads the records with
+:func:`mcap.reader.make_reader` and checks that the file is an auvmj run log whose message counts
+match its status record. Every problem is a :class:`~auvmj.errors.LogFormatError` naming the file
+and what is wrong; a missing or unreadable path is an :class:`~auvmj.errors.InputError`.
+
+Memory: the file is never loaded whole. The CRCs are computed over 1 MiB reads, the mcap reader
+reads one chunk at a time, and the state messages are decoded in batches of :data:`DECODE_BATCH`
+into arrays sized from the file's statistics, so the memory is the decoded arrays (64 bytes per
+control step) plus a chunk; ``benchmarks/bench_replay_memory.py`` measures it.
 """
 
 from __future__ import annotations
 
-import io
+import contextlib
 import json
 import os
+import stat
 import struct
 import zlib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,6 +47,8 @@ _FOOTER = struct.Struct("<BQQQI")  # opcode, record length, summary_start, summa
 _DATA_END = struct.Struct("<BQI")  # opcode, record length, data_section_crc
 _OP_FOOTER = 0x02
 _OP_DATA_END = 0x0F
+_READ_SIZE = 1 << 20  # bytes per read while computing a CRC
+DECODE_BATCH = 8192  # state messages decoded at once
 
 
 @dataclass(frozen=True)
@@ -74,59 +84,76 @@ def _fail(path: Path, what: str) -> LogFormatError:
     return LogFormatError(f"run log {str(path)!r} {what}")
 
 
-def _check_container(path: Path, data: bytes) -> None:
+def _crc(f, start: int, stop: int) -> int:
+    """CRC-32 of bytes [start, stop) of the open file, read 1 MiB at a time."""
+    f.seek(start)
+    crc, left = 0, stop - start
+    while left > 0:
+        block = f.read(min(_READ_SIZE, left))
+        if not block:
+            break
+        crc = zlib.crc32(block, crc)
+        left -= len(block)
+    return crc
+
+
+def _check_container(path: Path, f, size: int) -> None:
     """Magic, footer and both section CRCs; raises LogFormatError on the first thing wrong."""
-    if not data:
+    if size == 0:
         raise _fail(path, "is empty (0 bytes): not an MCAP file")
-    if not data.startswith(_MAGIC):
+    f.seek(0)
+    if f.read(len(_MAGIC)) != _MAGIC:
         raise _fail(path, "is not an MCAP file: it does not start with the MCAP magic bytes")
     minimum = 2 * len(_MAGIC) + _DATA_END.size + _FOOTER.size
-    if len(data) < minimum or not data.endswith(_MAGIC):
+    f.seek(max(0, size - len(_MAGIC)))
+    if size < minimum or f.read(len(_MAGIC)) != _MAGIC:
         raise _fail(
             path,
-            f"is truncated ({len(data)} bytes): it does not end with the MCAP magic bytes "
+            f"is truncated ({size} bytes): it does not end with the MCAP magic bytes "
             "(cut short, or its writer never finished)",
         )
-    footer_at = len(data) - len(_MAGIC) - _FOOTER.size
-    opcode, length, summary_start, _, summary_crc = _FOOTER.unpack_from(data, footer_at)
+    footer_at = size - len(_MAGIC) - _FOOTER.size
+    f.seek(footer_at)
+    opcode, length, summary_start, _, summary_crc = _FOOTER.unpack(f.read(_FOOTER.size))
     if opcode != _OP_FOOTER or length != _FOOTER.size - 9:
         raise _fail(path, f"is corrupt: no valid MCAP footer record at byte {footer_at}")
     if summary_start == 0:
         raise _fail(path, "has no MCAP summary section: it was not written by auvmj")
     if not len(_MAGIC) + _DATA_END.size <= summary_start <= footer_at:
-        raise _fail(path, f"is corrupt: its footer points the summary to byte {summary_start} of {len(data)}")
+        raise _fail(path, f"is corrupt: its footer points the summary to byte {summary_start} of {size}")
     if summary_crc == 0:
         raise _fail(path, "has no summary CRC: it was not written by auvmj")
-    computed = zlib.crc32(data[summary_start : len(data) - len(_MAGIC) - 4])
+    computed = _crc(f, summary_start, size - len(_MAGIC) - 4)
     if computed != summary_crc:
         raise _fail(
             path, f"is corrupt: summary section CRC mismatch (stored {summary_crc:#010x}, computed {computed:#010x})"
         )
     data_end_at = summary_start - _DATA_END.size
-    opcode, length, data_crc = _DATA_END.unpack_from(data, data_end_at)
+    f.seek(data_end_at)
+    opcode, length, data_crc = _DATA_END.unpack(f.read(_DATA_END.size))
     if opcode != _OP_DATA_END or length != 4:
         raise _fail(path, f"is corrupt: no MCAP data-end record before the summary at byte {summary_start}")
     if data_crc == 0:
         raise _fail(path, "has no data section CRC: it was not written by auvmj")
-    computed = zlib.crc32(data[:data_end_at])
+    computed = _crc(f, 0, data_end_at)
     if computed != data_crc:
         raise _fail(path, f"is corrupt: data section CRC mismatch (stored {data_crc:#010x}, computed {computed:#010x})")
 
 
 @dataclass
 class _Records:
+    reader: object  # the mcap SeekingReader, for the messages
     metadata: dict[str, dict[str, str]]
     counts: dict[str, int]  # messages per topic
     state_channel: object | None
     state_schema: object | None
-    state_times: list[int]
-    state_payloads: list[bytes]
 
 
-def _read_records(path: Path, data: bytes) -> _Records:
+def _read_records(path: Path, f) -> _Records:
     from mcap.reader import make_reader
 
-    reader = make_reader(io.BytesIO(data))
+    f.seek(0)
+    reader = make_reader(f)
     summary = reader.get_summary()
     if summary is None or summary.statistics is None:
         raise _fail(path, "has no MCAP statistics record: it was not written by auvmj")
@@ -145,17 +172,45 @@ def _read_records(path: Path, data: bytes) -> _Records:
         if record.name in metadata:
             raise _fail(path, f"has two {record.name!r} metadata records")
         metadata[record.name] = dict(record.metadata)
+    return _Records(reader, metadata, counts, state_channel, state_schema)
+
+
+def _read_states(path: Path, reader, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """(time_ns (steps,), values (len(STATE_FIELDS), steps)) from the ``/auv/state`` messages, decoded
+    in batches straight into arrays of the size the status record gives."""
+    time_ns = np.empty(steps, dtype=np.int64)
+    values = np.empty((len(STATE_FIELDS), steps), dtype=np.float64)
+    done = 0
     times: list[int] = []
     payloads: list[bytes] = []
-    if state_channel is not None:
+
+    def decode() -> None:
+        nonlocal done
+        n = len(payloads)
+        values[:, done : done + n] = _decode_states(path, times, payloads, first=done).T
+        time_ns[done : done + n] = times
+        done += n
+        times.clear()
+        payloads.clear()
+
+    if steps:
         for _, _, message in reader.iter_messages(topics=[TOPIC_STATE], log_time_order=False):
+            if done + len(payloads) == steps:
+                raise _fail(path, f"has more readable {TOPIC_STATE} messages than the {steps} steps it records")
             times.append(message.log_time)
             payloads.append(message.data)
-    return _Records(metadata, counts, state_channel, state_schema, times, payloads)
+            if len(payloads) == DECODE_BATCH:
+                decode()
+        if payloads:
+            decode()
+    if done != steps:
+        raise _fail(path, f"has {done} readable {TOPIC_STATE} messages, expected {steps}")
+    return time_ns, values
 
 
-def _decode_states(path: Path, times: list[int], payloads: list[bytes]) -> np.ndarray:
-    """(steps, len(STATE_FIELDS)) float64 from the JSON messages; null reads as NaN."""
+def _decode_states(path: Path, times: list[int], payloads: list[bytes], first: int = 0) -> np.ndarray:
+    """(messages, len(STATE_FIELDS)) float64 from the JSON messages; null reads as NaN. ``first``:
+    the index of the first message in the file, for the messages."""
     try:
         messages = json.loads(b"[" + b",".join(payloads) + b"]")
     except (ValueError, UnicodeDecodeError):
@@ -165,7 +220,7 @@ def _decode_states(path: Path, times: list[int], payloads: list[bytes]) -> np.nd
             try:
                 json.loads(payload)
             except (ValueError, UnicodeDecodeError) as exc:
-                what = f"has {TOPIC_STATE} message {k} (t = {times[k]} ns) that is not JSON: {exc}"
+                what = f"has {TOPIC_STATE} message {first + k} (t = {times[k]} ns) that is not JSON: {exc}"
                 raise _fail(path, what) from None
         raise _fail(path, f"has {TOPIC_STATE} messages that are not one JSON object each")
     rows = []
@@ -175,7 +230,8 @@ def _decode_states(path: Path, times: list[int], payloads: list[bytes]) -> np.nd
         except (KeyError, TypeError):
             missing = [name for name in STATE_FIELDS if not isinstance(message, dict) or name not in message]
             raise _fail(
-                path, f"has {TOPIC_STATE} message {k} (t = {times[k]} ns) without the field(s) {', '.join(missing)}"
+                path,
+                f"has {TOPIC_STATE} message {first + k} (t = {times[k]} ns) without the field(s) {', '.join(missing)}",
             ) from None
     try:
         values = np.array(rows, dtype=np.float64).reshape(len(rows), len(STATE_FIELDS))
@@ -201,25 +257,68 @@ def _int_field(path: Path, record: dict[str, str], key: str) -> int:
         raise _fail(path, f"has an {META_STATUS!r} record without an integer {key!r}") from None
 
 
+_KINDS = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a device"), (stat.S_ISBLK, "a device"), (stat.S_ISSOCK, "a socket"))
+
+
+@contextlib.contextmanager
+def _open_regular(path: Path) -> Iterator[tuple[object, int]]:
+    """The open file and its size; refuses anything but a regular file without blocking (a FIFO is
+    opened non-blocking and checked before any read)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except FileNotFoundError:
+        raise InputError(f"run log {str(path)!r} does not exist") from None
+    except IsADirectoryError:
+        raise InputError(f"run log {str(path)!r} is a directory, not an MCAP file") from None
+    except OSError as exc:
+        raise InputError(f"cannot read run log {str(path)!r}: {exc.strerror or exc}") from None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):
+        os.close(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise InputError(f"run log {str(path)!r} is a directory, not an MCAP file")
+        kind = next((k for test, k in _KINDS if test(st.st_mode)), "not a regular file")
+        raise InputError(f"run log {str(path)!r} is {kind}, not a regular file: expected an MCAP file")
+    with open(fd, "rb") as f:
+        yield f, st.st_size
+
+
+def read_status(path: str | os.PathLike) -> dict[str, str] | None:
+    """The ``auvmj.status`` record of the auvmj run log at ``path`` (read through the MCAP summary,
+    without the messages); None if ``path`` is not a regular file holding an auvmj run log."""
+    from mcap.reader import make_reader
+
+    try:
+        with _open_regular(Path(path)) as (f, _):
+            if f.read(len(_MAGIC)) != _MAGIC:
+                return None
+            f.seek(0)
+            reader = make_reader(f)
+            if reader.get_summary() is None:
+                return None
+            records = {r.name: dict(r.metadata) for r in reader.iter_metadata() if r.name in (META_LOG, META_STATUS)}
+    except Exception:
+        return None
+    if records.get(META_LOG, {}).get("format") != LOG_FORMAT:
+        return None
+    return records.get(META_STATUS)
+
+
 def read_run_log(path: str | os.PathLike) -> RunLog:
     """Read and check an auvmj run log; see the module docstring for what is checked."""
     p = Path(path)
-    try:
-        data = p.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"run log {str(p)!r} does not exist") from None
-    except IsADirectoryError:
-        raise InputError(f"run log {str(p)!r} is a directory, not an MCAP file") from None
-    except OSError as exc:
-        raise InputError(f"cannot read run log {str(p)!r}: {exc.strerror or exc}") from None
-    _check_container(p, data)
-    try:
-        records = _read_records(p, data)
-    except LogFormatError:
-        raise
-    except Exception as exc:  # the CRCs passed, so this is a file no auvmj writer makes
-        raise _fail(p, f"has MCAP records that cannot be read ({type(exc).__name__}: {exc})") from exc
+    with _open_regular(p) as (f, size):
+        _check_container(p, f, size)
+        try:
+            records = _read_records(p, f)
+        except LogFormatError:
+            raise
+        except Exception as exc:  # the CRCs passed, so this is a file no auvmj writer makes
+            raise _fail(p, f"has MCAP records that cannot be read ({type(exc).__name__}: {exc})") from exc
+        return _checked_log(p, records)
 
+
+def _checked_log(p: Path, records: _Records) -> RunLog:
     meta = records.metadata
     log_record = meta.get(META_LOG)
     if log_record is None:
@@ -246,14 +345,17 @@ def read_run_log(path: str | os.PathLike) -> RunLog:
         count = records.counts.get(topic, 0)
         if count != steps:
             raise _fail(p, f"has {count} {topic} messages but its {META_STATUS!r} record says {steps} steps")
-    if len(records.state_payloads) != steps:
-        raise _fail(p, f"has {len(records.state_payloads)} readable {TOPIC_STATE} messages, expected {steps}")
-
-    values = _decode_states(p, records.state_times, records.state_payloads)
-    time_ns = np.array(records.state_times, dtype=np.int64)
+    if steps < 0:
+        raise _fail(p, f"has an {META_STATUS!r} record with a negative number of steps ({steps})")
+    try:
+        time_ns, values = _read_states(p, records.reader, steps)
+    except LogFormatError:
+        raise
+    except Exception as exc:  # the CRCs passed, so this is a file no auvmj writer makes
+        raise _fail(p, f"has MCAP records that cannot be read ({type(exc).__name__}: {exc})") from exc
     if time_ns.size >= 2 and np.any(np.diff(time_ns) < 0):
         raise _fail(p, f"has {TOPIC_STATE} messages out of time order")
-    signals = {name: values[:, k].copy() for k, name in enumerate(STATE_FIELDS)}
+    signals = dict(zip(STATE_FIELDS, values))
     return RunLog(
         path=p,
         status=status,

@@ -25,6 +25,20 @@ from controllers.base import Controller
 DISCRETISATION = "tustin"
 
 
+def _finite(matrices) -> bool:
+    return all(np.all(np.isfinite(np.asarray(m, dtype=float))) for m in matrices)
+
+
+def _overflow_message(controller: Controller, dt: float) -> str:
+    """Name the gain that cannot be right: the one of largest magnitude."""
+    params = {k: v for k, v in controller.params().items() if v is not None}
+    name = max(params, key=lambda k: abs(params[k]))
+    return (
+        f"{controller.id}.{name} = {params[name]:g}: {controller.describe()} sampled every {dt:g} s has "
+        "state-space matrices that overflow float64 (not finite); use gains of a physical size"
+    )
+
+
 class DiscreteController:
     """One controller running at a fixed sample time ``dt`` (s).
 
@@ -48,11 +62,15 @@ class DiscreteController:
         self.dt = float(dt)
         self.limit = None if limit is None else float(limit)
         self.anti_windup = bool(anti_windup and self.controller.integral)
-        ss = self.controller.state_space()
-        if ss.order:
-            ad, bd, cd, dd, _ = cont2discrete((ss.a, ss.b, ss.c, ss.d), self.dt, method="bilinear")
-        else:
-            ad, bd, cd, dd = ss.a, ss.b, ss.c, ss.d
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # overflow is refused below
+            ss = self.controller.state_space()
+            matrices = (ss.a, ss.b, ss.c, ss.d)
+            if ss.order and _finite(matrices):
+                ad, bd, cd, dd, _ = cont2discrete(matrices, self.dt, method="bilinear")
+            else:
+                ad, bd, cd, dd = matrices
+        if not _finite((ad, bd, cd, dd)):
+            raise InputError(_overflow_message(self.controller, self.dt))
         # Plain Python floats: for the 1- to 3-state controllers here a list comprehension beats
         # numpy's per-call overhead by a wide margin in a per-sample loop.
         self._ad = [list(map(float, row)) for row in np.atleast_2d(ad)]

@@ -299,10 +299,10 @@ def test_time_going_backwards_is_refused_and_the_log_kept_incomplete(tmp_path):
     ("make_path", "message"),
     [
         (lambda d: d / "missing" / "run.mcap", "does not exist"),
-        (lambda d: d, "must end in .mcap"),
-        (lambda d: d / "run.txt", "must end in .mcap"),
+        (lambda d: d, "must name a file ending in .mcap"),
+        (lambda d: d / "run.txt", "must name a file ending in .mcap"),
         (lambda d: (d / "dir.mcap").mkdir() or d / "dir.mcap", "is a directory"),
-        (lambda d: (d / "file").write_text("x") and d / "file" / "run.mcap", "is not a directory"),
+        (lambda d: (d / "file").write_text("x") and d / "file" / "run.mcap", "is a file, not a directory"),
     ],
 )
 def test_unusable_log_paths_fail_before_anything_is_written(tmp_path, make_path, message):
@@ -321,7 +321,7 @@ def test_read_only_directory_fails_early(tmp_path):
     locked.mkdir()
     locked.chmod(0o500)
     try:
-        with pytest.raises(InputError, match="cannot write a log"):
+        with pytest.raises(InputError, match="cannot create files in"):
             check_log_path(locked / "run.mcap")
     finally:
         locked.chmod(0o700)
@@ -329,7 +329,7 @@ def test_read_only_directory_fails_early(tmp_path):
 
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs Linux /proc, where no file can be created")
 def test_unwritable_directory_fails_early_even_for_root():
-    with pytest.raises(InputError, match="cannot write a log in '/proc'"):
+    with pytest.raises(InputError, match="cannot create files in '/proc'"):
         check_log_path("/proc/auvmj-test.mcap")
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from collections.abc import Callable
@@ -30,17 +29,21 @@ def plant_from_arguments(args: argparse.Namespace) -> PitchPlant:
     b = PAPER_PLANT.b if args.num is None else require_finite("--num", args.num)
     if b == 0.0:
         raise InputError("--num b = 0: the stern plane would have no effect on pitch")
-    if args.den is None:
-        return PitchPlant(b=b, a1=PAPER_PLANT.a1, a0=PAPER_PLANT.a0)
-    if len(args.den) != 3:
-        raise InputError(f"--den takes 3 numbers (1 A1 A0), got {len(args.den)}: {' '.join(args.den)}")
-    lead, a1, a0 = (require_finite("--den", c) for c in args.den)
-    if lead != 1.0:
-        raise InputError(
-            f"--den must start with 1 (the model is b/(s^2 + a1 s + a0)), got {args.den[0]}; "
-            "divide --num and --den by it"
-        )
-    return PitchPlant(b=b, a1=a1, a0=a0)
+    a1, a0 = PAPER_PLANT.a1, PAPER_PLANT.a0
+    if args.den is not None:
+        if len(args.den) != 3:
+            raise InputError(f"--den takes 3 numbers (1 A1 A0), got {len(args.den)}: {' '.join(args.den)}")
+        lead, a1, a0 = (require_finite("--den", c) for c in args.den)
+        if lead != 1.0:
+            raise InputError(
+                f"--den must start with 1 (the model is b/(s^2 + a1 s + a0)), got {args.den[0]}; "
+                "divide --num and --den by it"
+            )
+    try:
+        return PitchPlant(b=b, a1=a1, a0=a0)
+    except InputError as exc:
+        flag = "--num" if str(exc).startswith("b ") else "--den"
+        raise InputError(f"{flag}: {exc}") from None
 
 
 def add_set_argument(parser: argparse.ArgumentParser) -> None:
@@ -137,20 +140,6 @@ def step_from_degrees(flag: str, degrees: float) -> float:
             f"({MIN_STEP_RAD:g} rad); {MIN_STEP_REASON}"
         )
     return rad
-
-
-def check_output_name(flag: str, value: str, suffix: str) -> str:
-    """The shape of an output file name given by ``flag``: not empty, a name before ``suffix``."""
-    name = os.path.basename(value)
-    if not value:
-        raise InputError(f"{flag} is empty: give a file name ending in {suffix}")
-    if not name:
-        raise InputError(f"{flag} {value!r} names a directory: give a file name ending in {suffix}")
-    if not name.lower().endswith(suffix):
-        raise InputError(f"{flag} {value!r} must end in {suffix}")
-    if name.lower() == suffix:
-        raise InputError(f"{flag} {value!r} has no name before {suffix}")
-    return value
 
 
 def add_json_argument(parser: argparse.ArgumentParser) -> None:

@@ -20,11 +20,13 @@ HELP = (
 MAX_COEFFICIENT_ERROR = 0.005  # relative, each of b, a1, a0
 MAX_MAGNITUDE_ERROR = 0.01  # relative, ideal mode, 0.1-10 rad/s
 MAX_PHASE_ERROR_DEG = 1.0
+FAILED_SUFFIX = ".failed-check.xml"  # where a written model that misses its tolerances is kept
 
 
 def register(parser: argparse.ArgumentParser) -> None:
     add_plant_arguments(parser)
     parser.add_argument("--out", default="auv_pitch.xml", help="where to write the MJCF (default: %(default)s)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing file at --out")
     parser.add_argument("--mode", choices=("ideal", "realistic"), default="ideal", help="default: %(default)s")
     parser.add_argument(
         "--timestep", type=str, default=None, metavar="S",
@@ -74,7 +76,16 @@ def _report(result: dict, params, plausibility) -> str:
     return "\n".join(lines)
 
 
+def _within_tolerances(found) -> bool:
+    passed = found.max_rel_error <= MAX_COEFFICIENT_ERROR
+    if found.max_magnitude_error is not None:
+        passed = passed and found.max_magnitude_error <= MAX_MAGNITUDE_ERROR
+        passed = passed and found.max_phase_error_deg <= MAX_PHASE_ERROR_DEG
+    return passed
+
+
 def run(args: argparse.Namespace) -> int:
+    import os
     from pathlib import Path
 
     import mujoco
@@ -82,9 +93,12 @@ def run(args: argparse.Namespace) -> int:
     from auvmj.calibration import DEFAULT_TIMESTEP_S, TermError, build_model, follower_max_timestep_s
     from auvmj.errors import AuvmjWarning, InputError, PhysicsError
     from auvmj.identify import compare_with_plant
+    from auvmj.interrupts import deferred
+    from auvmj.outputs import check_output_file, output_error, temporary_file
     from auvmj.plant import require_finite
     from auvmj.plausibility import plausibility_report
 
+    out = check_output_file(args.out, flag="--out", suffix=".xml", overwrite=args.overwrite)
     plant = plant_from_arguments(args)
     timestep = DEFAULT_TIMESTEP_S if args.timestep is None else require_finite("--timestep", args.timestep)
     try:
@@ -100,24 +114,37 @@ def run(args: argparse.Namespace) -> int:
             AuvmjWarning, stacklevel=2,
         )
     plausibility = plausibility_report(calibrated.params, calibrated.vehicle)
-    out = Path(args.out)
+    # The check reads the written file back: written to its own temporary file first, renamed to
+    # --out only when the check passes (else to a side name that says so), so --out never holds a
+    # model that failed its check.
+    tmp = None
     try:
-        out.write_text(calibrated.xml)
-        model = mujoco.MjModel.from_xml_path(str(out))
+        with deferred():  # the temporary file is recorded before a signal can unwind
+            fd, tmp = temporary_file(out)
+        with os.fdopen(fd, "w") as f:
+            f.write(calibrated.xml)
+            f.flush()
+            os.fsync(f.fileno())
+        try:
+            model = mujoco.MjModel.from_xml_path(str(tmp))
+        except ValueError as exc:
+            raise PhysicsError(f"MuJoCo rejected the written model for {out}: {exc}") from None
+        found = compare_with_plant(model, plant)
+        passed = _within_tolerances(found)
+        written = out if passed else out.with_name(out.stem + FAILED_SUFFIX)
+        os.replace(tmp, written)
+        tmp = None
     except OSError as exc:
-        raise PhysicsError(f"cannot write {out}: {exc.strerror}") from None
-    except ValueError as exc:
-        raise PhysicsError(f"MuJoCo rejected the written {out}: {exc}") from None
-    found = compare_with_plant(model, plant)
+        raise output_error(out, exc, "the model") from None
+    finally:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
     c = found.identified
-    passed = found.max_rel_error <= MAX_COEFFICIENT_ERROR
     frequency = None
     if found.max_magnitude_error is not None:
         frequency = {"max_magnitude_error": found.max_magnitude_error, "max_phase_error_deg": found.max_phase_error_deg}
-        passed = passed and found.max_magnitude_error <= MAX_MAGNITUDE_ERROR
-        passed = passed and found.max_phase_error_deg <= MAX_PHASE_ERROR_DEG
     result = {
-        "mjcf": str(out),
+        "mjcf": str(written),
         "mode": calibrated.mode,
         "target": {"b": plant.b, "a1": plant.a1, "a0": plant.a0},
         "identified": {"b": c.b, "a1": c.a1, "a0": c.a0},
@@ -134,5 +161,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(_report(result, calibrated.params, plausibility))
     if not passed:
-        print(f"auvmj {NAME}: error: the written model misses its tolerances (see above)", file=sys.stderr)
+        print(
+            f"auvmj {NAME}: error: the written model misses its tolerances (see above); it was kept at {written} "
+            f"for inspection, not written to {out}",
+            file=sys.stderr,
+        )
     return 0 if passed else 1

@@ -8,7 +8,6 @@ import sys
 from auvmj.commands._common import (
     add_engine_arguments,
     add_json_argument,
-    check_output_name,
     engine_options,
     print_json,
     progress_printer,
@@ -45,8 +44,12 @@ def run(args: argparse.Namespace) -> int:
         if cid not in CONTROLLER_IDS:
             raise InputError(f"--controller: unknown controller id {cid!r}; expected one of {', '.join(CONTROLLER_IDS)}")
     modes = ("ideal", "realistic") if args.mode == "both" else (args.mode,)
-    if args.plot is not None:
-        check_output_name("--plot", args.plot, ".png")
+    from auvmj.outputs import check_output_dir, check_output_file
+
+    if args.plot is not None:  # every output checked before the first simulation
+        check_output_file(args.plot, flag="--plot", suffix=".png", make_parents=True)
+    if not args.no_logs:
+        check_output_dir(args.log_dir, flag="--log-dir")
     rows = run_fidelity(
         amplitude_rad=amplitude, modes=modes, controller_ids=ids, duration_s=args.duration,
         log_dir=None if args.no_logs else args.log_dir, progress=progress_printer(NAME, quiet=args.json),

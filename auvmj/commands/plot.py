@@ -7,7 +7,6 @@ import argparse
 from auvmj.commands._common import (
     add_plant_arguments,
     add_set_argument,
-    check_output_name,
     parse_sets,
     plant_from_arguments,
 )
@@ -32,22 +31,19 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from auvmj.linear.closed_loop import require_stable
     from auvmj.linear.plotting import plot_step_responses
+    from auvmj.outputs import check_output_file
     from controllers import CONTROLLER_IDS, make
 
     if not (0 < args.window < MAX_WINDOW_S):
         raise InputError(f"--window must be more than 0 and less than {MAX_WINDOW_S:g} s, got {args.window:g}")
-    out = Path(check_output_name("--out", args.out, ".png"))
+    out = check_output_file(args.out, flag="--out", suffix=".png", make_parents=True)
     plant = plant_from_arguments(args)
     sets = parse_sets(args.set)
     controllers = [make(cid, **sets.get(cid, {})) for cid in CONTROLLER_IDS]
     for c in controllers:  # every loop before anything is written
         require_stable(plant, c)
-    if out.parent and not out.parent.exists():
-        out.parent.mkdir(parents=True, exist_ok=True)
     path = plot_step_responses(plant, controllers, out, window_s=args.window)
     print(f"wrote {path}")
     return 0

@@ -8,7 +8,6 @@ from auvmj.commands._common import (
     EPISODE_FLAGS,
     add_json_argument,
     add_set_argument,
-    check_output_name,
     parse_sets,
     print_json,
     progress_printer,
@@ -36,18 +35,20 @@ def register(parser: argparse.ArgumentParser) -> None:
         help="run gains whose linear loop is unstable (refused otherwise); the run stops if the hull diverges",
     )
     parser.add_argument("--log", default=None, metavar="PATH", help="write the run's MCAP log here (.mcap)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing file at --log")
     add_set_argument(parser)
     add_json_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from auvmj.calibration import build_model
+    from auvmj.runlog import check_log_path
     from auvmj.sim.episode import EpisodeConfig, check_episode, run_episode
     from controllers import make
 
     amplitude = step_from_degrees("--amplitude-deg", args.amplitude_deg)
-    if args.log is not None:
-        check_output_name("--log", args.log, ".mcap")
+    if args.log is not None:  # before any work
+        check_log_path(args.log, overwrite=args.overwrite, flag="--log")
     sets = parse_sets(args.set)
     unknown = set(sets) - {args.controller}
     if unknown:
@@ -65,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
     )
     model = build_model(mode=args.mode)
     check_episode(config, model, names=EPISODE_FLAGS)
-    episode = run_episode(config, model=model, log_path=args.log, progress=progress_printer(NAME, quiet=args.json))
+    episode = run_episode(config, model=model, log_path=args.log, overwrite=args.overwrite,
+                          progress=progress_printer(NAME, quiet=args.json))
     m = episode.metrics
     if args.json:
         print_json({

@@ -52,6 +52,9 @@ def _parse_bounds(items: list[str]) -> dict[str, dict[str, tuple[float, float]]]
 def run(args: argparse.Namespace) -> int:
     from auvmj.linear.tuning import TUNABLE_IDS, tune
 
+    from auvmj.linear.tuning import require_seed
+
+    require_seed("--seed", args.seed)
     plant = plant_from_arguments(args)
     ids = args.controller or list(TUNABLE_IDS)
     for cid in ids:

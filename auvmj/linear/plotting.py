@@ -60,14 +60,12 @@ def save_png(fig, path: str | Path, *, dpi: int) -> Path:
     """Write ``fig`` to ``path`` atomically (a reader never sees half a PNG) and close it."""
     import matplotlib.pyplot as plt
 
+    from auvmj.outputs import atomic_write
+
     path = Path(path)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
     try:
-        fig.savefig(tmp, dpi=dpi, format="png")
-        tmp.replace(path)
+        return atomic_write(path, lambda f: fig.savefig(f, dpi=dpi, format="png"), what="the plot")
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
-    return path

@@ -38,6 +38,14 @@ from controllers import REGISTRY, Controller
 ITAE_WINDOW_S = 10.0  # s, several settling times of every design in the paper
 ITAE_SAMPLES = 4001  # dt = 2.5 ms
 DE_SEED = 0
+MAX_SEED = 2**32 - 1  # numpy's legacy seeding, which differential_evolution uses, takes 0 .. 2**32 - 1
+
+
+def require_seed(name: str, seed: object) -> int:
+    """``seed`` as an int in 0 .. 2**32 - 1, or an :class:`InputError` naming it (``name``: the flag)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= MAX_SEED:
+        raise InputError(f"{name} must be an integer from 0 to {MAX_SEED} (2**32 - 1), got {seed!r}")
+    return int(seed)
 _UNSTABLE = 1e9
 _INFEASIBLE = 1e6  # to 2e6: _INFEASIBLE * (2 - limit / peak) for a peak over the limit
 
@@ -200,6 +208,7 @@ def tune(
         if limit <= 0.0:
             raise InputError(f"max_deflection must be positive (rad), got {limit}")
         limit /= abs(amplitude)  # per unit step
+    seed = require_seed("seed", seed)
     cls = REGISTRY[controller_id]
     evaluate = objective or ItaeObjective(plant).evaluate
     count = 0
@@ -221,6 +230,9 @@ def tune(
 
     lows = np.array([box[n][0] for n in recipe.free])
     highs = np.array([box[n][1] for n in recipe.free])
+    # The recipe's own refusals (a plant without a real pole to cancel, say) do not depend on the
+    # free gains: raise them here, since differential_evolution would hide them in a RuntimeError.
+    build(0.5 * (lows + highs))
     notes: list[str] = []
 
     if controller_id == "pd_i":

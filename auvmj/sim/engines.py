@@ -35,20 +35,22 @@ def run_episodes(
     engine: str = DEFAULT_ENGINE,
     threads: int | None = None,
     log_paths: Sequence[str | Path | None] | None = None,
+    overwrite: bool = False,
     progress: Callable[[float], None] | None = None,
 ) -> list[Episode]:
-    """Run ``configs`` (one model per config) on ``engine``; ``progress(fraction)`` as they advance."""
+    """Run ``configs`` (one model per config) on ``engine``; ``progress(fraction)`` as they advance.
+    Existing files at ``log_paths`` are refused before any run unless ``overwrite``."""
     check_engine(engine)
     if len(models) != len(configs):
         raise InputError(f"{len(configs)} episodes but {len(models)} models")
     log_paths = list(log_paths) if log_paths is not None else [None] * len(configs)
     if len(log_paths) != len(configs):
         raise InputError(f"{len(configs)} episodes but {len(log_paths)} log paths")
-    log_paths = [None if p is None else check_log_path(p) for p in log_paths]
+    log_paths = [None if p is None else check_log_path(p, overwrite=overwrite) for p in log_paths]
     if engine == "loop":
         out = []
         for i, (config, model, path) in enumerate(zip(configs, models, log_paths)):
-            out.append(run_episode(config, model=model, log_path=path))
+            out.append(run_episode(config, model=model, log_path=path, overwrite=overwrite))
             if progress is not None:
                 progress((i + 1) / len(configs))
         return out
@@ -61,5 +63,5 @@ def run_episodes(
     episodes = [result.episode(i) for i in range(len(configs))]
     for episode, model, path in zip(episodes, models, log_paths):
         if path is not None:
-            episode.log_path = write_episode_log(episode, path, model=model)
+            episode.log_path = write_episode_log(episode, path, model=model, overwrite=overwrite)
     return episodes

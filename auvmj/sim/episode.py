@@ -216,14 +216,18 @@ class EpisodeRunner:
             anti_windup=config.anti_windup,
         )
 
-    def run(self, log_path: str | Path | None = None, *, progress: Callable[[float], None] | None = None) -> Episode:
-        """Run one episode; write its MCAP log to ``log_path`` if given (checked before the run starts).
+    def run(
+        self, log_path: str | Path | None = None, *, overwrite: bool = False,
+        progress: Callable[[float], None] | None = None,
+    ) -> Episode:
+        """Run one episode; write its MCAP log to ``log_path`` if given (checked before the run starts;
+        an existing file there is replaced only with ``overwrite``).
 
         ``progress(fraction)`` is called about every :data:`PROGRESS_STEPS` physics steps and at the end.
         """
         config, model, env = self.config, self.model, self.env
         if log_path is not None:
-            log_path = check_log_path(log_path)
+            log_path = check_log_path(log_path, overwrite=overwrite)
         check_holdable(config.amplitude_rad, model)
         physics, controller = env.physics, self.controller
         recorder = Recorder(physics, self.timing.control_steps, self.substeps)
@@ -232,7 +236,10 @@ class EpisodeRunner:
             metadata = _run_metadata(
                 config, controller.controller, self.control_rate_hz, self.physics_timestep_s, model
             )
-            log = RunLogWriter(log_path, geometry=log_geometry(model.vehicle, physics.model.ptr), metadata=metadata)
+            log = RunLogWriter(
+                log_path, geometry=log_geometry(model.vehicle, physics.model.ptr), metadata=metadata,
+                overwrite=overwrite,
+            )
         with log if log is not None else contextlib.nullcontext():
             saturated = False
             controller.reset()
@@ -288,7 +295,7 @@ class EpisodeRunner:
         )
 
 
-def write_episode_log(episode: Episode, path: str | Path, *, model=None) -> Path:
+def write_episode_log(episode: Episode, path: str | Path, *, model=None, overwrite: bool = False) -> Path:
     """The MCAP run log of a finished episode, written from its recorded physics-rate signals.
 
     The same messages as :meth:`EpisodeRunner.run` logs while it runs (one per control step from the
@@ -296,7 +303,7 @@ def write_episode_log(episode: Episode, path: str | Path, *, model=None) -> Path
     values: the signals hold every physics step, so the control steps are every ``substeps``-th
     sample. For episodes of the batched engine (:mod:`auvmj.sim.batch`); needs theta, q and delta.
     """
-    path = check_log_path(path)
+    path = check_log_path(path, overwrite=overwrite)
     config = episode.config
     model = _model_for(config.mode, model)
     s = episode.signals
@@ -309,7 +316,7 @@ def write_episode_log(episode: Episode, path: str | Path, *, model=None) -> Path
     metadata = _run_metadata(config, config.controller.realisable(), episode.control_rate_hz,
                              episode.physics_timestep_s, model)
     geometry = log_geometry(model.vehicle, mujoco.MjModel.from_xml_string(model.xml))
-    with RunLogWriter(path, geometry=geometry, metadata=metadata) as log:
+    with RunLogWriter(path, geometry=geometry, metadata=metadata, overwrite=overwrite) as log:
         for k, i in enumerate(range(0, s["t"].size, n)):
             theta, ref = float(s["theta"][i]), task.reference(float(s["t"][i]))
             log.log_step(k * period, theta, ref, float(s["q"][i]), float(s["delta_cmd"][i]), float(s["delta"][i]),
@@ -322,10 +329,11 @@ def run_episode(
     *,
     model=None,
     log_path: str | Path | None = None,
+    overwrite: bool = False,
     progress: Callable[[float], None] | None = None,
 ) -> Episode:
     """Run one episode (see :class:`EpisodeRunner`); the log path is checked before anything is built."""
     check_mode(config.mode)
     if log_path is not None:
-        check_log_path(log_path)
-    return EpisodeRunner(config, model=model).run(log_path, progress=progress)
+        check_log_path(log_path, overwrite=overwrite)
+    return EpisodeRunner(config, model=model).run(log_path, overwrite=overwrite, progress=progress)

@@ -1,0 +1,208 @@
+"""Files a command writes: one check of every output path, run before any work starts, one atomic
+writer, and one translation of the operating system's errors into a line naming the path and cause.
+
+Every file is written to its own temporary file in the target directory,
+``.NAME.<random>.partial`` (:func:`tempfile.mkstemp`, so two writers never share one), and renamed
+over NAME with :func:`os.replace` only when complete: NAME is never half-written, and whoever
+finishes last wins with a complete file. The temporary file gets the permissions a plain
+``open()`` would give (0666 less the umask), not mkstemp's 0600.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import stat
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import BinaryIO
+
+from auvmj.errors import InputError, OutputError
+
+PARTIAL_SUFFIX = ".partial"
+# ".NAME." + 8 random characters + ".partial": what a temporary file adds to NAME.
+_TEMPORARY_EXTRA = 2 + 8 + len(PARTIAL_SUFFIX)
+
+# The operating system's errors that the user can fix (a path, a disk, a permission), so the CLI
+# reports them as bad input (exit 2) rather than as an internal error.
+USER_ERRNOS = frozenset(
+    getattr(errno, name)
+    for name in (
+        "ENOSPC", "EDQUOT", "EFBIG", "EROFS", "EACCES", "EPERM", "ENAMETOOLONG", "ENOTDIR", "EISDIR",
+        "ENOENT", "EEXIST", "ELOOP", "EXDEV", "ENXIO", "ENODEV", "EBUSY", "ETXTBSY", "EMLINK", "ESTALE",
+    )
+    if hasattr(errno, name)
+)
+
+
+def cause(exc: OSError) -> str:
+    """The operating system's reason, as a short phrase ("No space left on device")."""
+    return exc.strerror or str(exc) or type(exc).__name__
+
+
+def output_error(path: str | os.PathLike, exc: OSError, what: str = "") -> OutputError:
+    """``cannot write <what> 'PATH': <cause>``; a vanished directory is said as such."""
+    p = Path(path)
+    reason = cause(exc)
+    if exc.errno == errno.ENOENT and not p.parent.is_dir():
+        reason = f"its directory {str(p.parent)!r} no longer exists"
+    return OutputError(f"cannot write {what + ' ' if what else ''}{str(p)!r}: {reason}")
+
+
+def _name_max(directory: Path) -> int:
+    try:
+        return os.pathconf(directory, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        return 255
+
+
+def _probe(directory: Path, flag: str, path: Path) -> None:
+    """Create and remove a file in ``directory``: the one test that catches every reason (read-only
+    file systems, permissions, /proc and /sys) without guessing."""
+    try:
+        fd, probe = tempfile.mkstemp(dir=directory, prefix=".auvmj-probe-", suffix=".tmp")
+    except OSError as exc:
+        reason = cause(exc)
+        if exc.errno == errno.ENOENT:  # the directory exists: its file system takes no new files
+            reason = "the file system there does not accept new files"
+        raise InputError(f"{flag} {str(path)!r}: cannot create files in {str(directory)!r}: {reason}") from None
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(probe)
+
+
+def _make_directory(directory: Path, flag: str, path: Path) -> None:
+    """Create ``directory`` and its parents; one line naming the part in the way if that fails."""
+    for ancestor in (directory, *directory.parents):
+        if ancestor.exists() or ancestor.is_symlink():
+            if not ancestor.is_dir():
+                raise InputError(f"{flag} {str(path)!r}: {str(ancestor)!r} is a file, not a directory")
+            break
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        reason = cause(exc)
+        if exc.errno == errno.ENOENT:  # its parent exists: that file system takes no new directories
+            reason = "the file system there does not accept new directories"
+        raise InputError(f"{flag} {str(path)!r}: cannot create the directory {str(directory)!r}: {reason}") from None
+
+
+def check_output_name(flag: str, value: object, suffix: str) -> str:
+    """The shape of an output file name given by ``flag``: not empty, a name before ``suffix``, not a
+    directory's name (a trailing slash); the name as text. Looks at no file system."""
+    text = os.fspath(value) if isinstance(value, (str, os.PathLike)) else None
+    if not isinstance(text, str):
+        raise InputError(f"{flag} must be a file path, got {value!r}")
+    if not text:
+        raise InputError(f"{flag} is empty: give a file name ending in {suffix}")
+    name = os.path.basename(text)
+    if not name:
+        raise InputError(f"{flag} {text!r} names a directory: give a file name ending in {suffix}")
+    if not name.lower().endswith(suffix):
+        raise InputError(f"{flag} {text!r} must end in {suffix}")
+    if name.lower() == suffix:
+        raise InputError(f"{flag} {text!r} has no name before {suffix}")
+    return text
+
+
+def check_output_file(
+    path: str | os.PathLike,
+    *,
+    flag: str,
+    suffix: str,
+    overwrite: bool = True,
+    make_parents: bool = False,
+) -> Path:
+    """Check that a file can be written at ``path`` before any work starts; return it as a Path.
+
+    ``flag`` is what the user typed (``--log``), named in every message. Refused: a name of the
+    wrong shape (:func:`check_output_name`), a name too long for the file system (with room for
+    the temporary file), a directory or another non-regular file (a device, a FIFO) at ``path``, an
+    existing file unless ``overwrite``, a parent that is a file, a missing directory (created when
+    ``make_parents``), and a directory where no file can be created.
+    """
+    text = check_output_name(flag, path, suffix)
+    p = Path(text)
+    if p.is_dir():
+        raise InputError(f"{flag} {text!r} is a directory; expected a file name ending in {suffix}")
+    parent = p.parent
+    if not parent.is_dir():
+        if not make_parents:
+            for ancestor in (parent, *parent.parents):
+                if ancestor.exists() and not ancestor.is_dir():
+                    raise InputError(f"{flag} {text!r}: {str(ancestor)!r} is a file, not a directory")
+            raise InputError(f"{flag} {text!r}: the directory {str(parent)!r} does not exist")
+        _make_directory(parent, flag, p)
+    limit = _name_max(parent) - _TEMPORARY_EXTRA
+    length = len(os.fsencode(p.name))
+    if length > limit:
+        raise InputError(
+            f"{flag} {text!r}: the file name is {length} bytes; this file system allows {limit} here "
+            f"({_TEMPORARY_EXTRA} fewer than its limit, for the temporary file written first)"
+        )
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise InputError(f"{flag} {text!r}: {cause(exc)}") from None
+    if st is not None:
+        if not stat.S_ISREG(st.st_mode):
+            raise InputError(f"{flag} {text!r} exists and is not a regular file; choose another name")
+        if not overwrite:
+            raise InputError(f"{flag} {text!r} exists; use --overwrite to replace it")
+    _probe(parent, flag, p)
+    return p
+
+
+def check_output_dir(path: str | os.PathLike, *, flag: str) -> Path:
+    """Create the directory ``path`` if needed and check that files can be created in it."""
+    text = os.fspath(path) if isinstance(path, (str, os.PathLike)) else None
+    if not isinstance(text, str) or not text:
+        raise InputError(f"{flag} needs a directory, got {path!r}")
+    p = Path(text)
+    _make_directory(p, flag, p)
+    _probe(p, flag, p)
+    return p
+
+
+def temporary_file(path: Path) -> tuple[int, Path]:
+    """A new temporary file beside ``path`` (see the module docstring): (open fd, its path)."""
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=PARTIAL_SUFFIX)
+    umask = os.umask(0)
+    os.umask(umask)
+    try:
+        os.fchmod(fd, 0o666 & ~umask)
+    except OSError:
+        os.close(fd)
+        os.unlink(name)
+        raise
+    return fd, Path(name)
+
+
+def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None], *, what: str = "") -> Path:
+    """Write a file through ``write(binary_file)`` to its own temporary file, then rename it to
+    ``path``. On any error or interruption the temporary file is removed and ``path`` is untouched;
+    an OSError becomes an :class:`OutputError` naming ``path`` and the cause."""
+    from auvmj.interrupts import deferred
+
+    p = Path(path)
+    tmp: Path | None = None
+    try:
+        with deferred():  # the temporary file is recorded before a signal can unwind
+            fd, tmp = temporary_file(p)
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, p)
+        tmp = None
+    except OSError as exc:
+        raise output_error(p, exc, what) from None
+    finally:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+    return p

@@ -1,0 +1,87 @@
+"""Memory of reading a run log back: ``python benchmarks/bench_replay_memory.py [--steps N] [--old REV]``.
+
+Writes a synthetic log of N control steps, then reads it with :func:`auvmj.runlog_read.read_run_log`
+in a fresh process and prints the peak resident memory that the read added, beside the size of the
+file and of the decoded arrays (8 arrays of 8 bytes per step: the floor for any reader that returns
+them). ``--old REV`` also reads it with the reader of git revision REV (e.g. ``bcc844f``, which
+loaded the file whole and built a Python list per message), for the ratio.
+
+Measured on the development machine (2 cores, Python 3.11), 1,000,000 steps, a 141 MB file:
+the streaming reader added 110 MB (the arrays are 64 MB), the reader of bcc844f 1,880 MB.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from auvmj.runlog import STATE_FIELDS, LogGeometry, RunLogWriter
+
+GEOMETRY = LogGeometry(
+    hull_length=1.6, hull_diameter=0.19, hinge_x=-0.72, hinge_z=0.0,
+    plane_chord=0.09, plane_span=0.3, plane_thickness=0.012,
+)
+METADATA = {"auvmj.run": {"controller": "bench", "amplitude_rad": "0.0174533", "step_time_s": "0.0"}}
+
+_READ = """
+import resource, sys
+sys.path.insert(0, {module_dir!r})
+import numpy, mcap.reader, auvmj.runlog
+from {module} import read_run_log
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+log = read_run_log({path!r})
+after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(log.steps, before, after)
+"""
+
+
+def write(path: Path, steps: int) -> None:
+    rng = np.random.default_rng(0)
+    with RunLogWriter(path, geometry=GEOMETRY, metadata=METADATA) as log:
+        for start in range(0, steps, 100_000):
+            n = min(100_000, steps - start)
+            t = (start + np.arange(n)) * 1e-3
+            values = rng.normal(size=(n, len(STATE_FIELDS))) * 0.01
+            for k in range(n):
+                log.log_step(float(t[k]), *values[k].tolist())
+        log.finish({"bench": True})
+
+
+def peak_mb(path: Path, module: str, module_dir: str) -> tuple[int, float]:
+    """(steps read, MB of peak resident memory the read added), in a fresh process."""
+    code = _READ.format(module=module, module_dir=module_dir, path=str(path))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    steps, before, after = (int(x) for x in out)
+    return steps, (after - before) / 1024.0  # ru_maxrss is in KiB on Linux
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=1_000_000)
+    parser.add_argument("--old", default=None, metavar="REV", help="also measure auvmj/runlog_read.py of REV")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "big.mcap"
+        write(path, args.steps)
+        size_mb = path.stat().st_size / 1e6
+        arrays_mb = args.steps * 8 * 8 / 1e6
+        steps, new_mb = peak_mb(path, "auvmj.runlog_read", tmp)
+        print(f"{steps} steps, file {size_mb:.0f} MB, decoded arrays {arrays_mb:.0f} MB")
+        print(f"streaming reader: peak memory +{new_mb:.0f} MB ({new_mb / arrays_mb:.2f}x the arrays)")
+        if args.old:
+            root = Path(__file__).resolve().parents[1]
+            old = subprocess.run(["git", "-C", str(root), "show", f"{args.old}:auvmj/runlog_read.py"],
+                                 capture_output=True, text=True, check=True).stdout
+            (Path(tmp) / "old_runlog_read.py").write_text(old)
+            _, old_mb = peak_mb(path, "old_runlog_read", tmp)
+            print(f"reader of {args.old}: peak memory +{old_mb:.0f} MB ({old_mb / arrays_mb:.2f}x the arrays, "
+                  f"{old_mb / new_mb:.1f}x the streaming reader)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,192 @@
+"""The one error policy of every command (auvmj/cli.py), through the real CLI in subprocesses:
+exit statuses, one-line messages, signals, standard output that breaks, output paths checked first.
+Cases about exit codes alone call :func:`auvmj.cli.main` in-process (the same function the
+executable runs), to keep the suite fast."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from auvmj import cli
+from conftest import CLI, one_error_line, partial_files, run_cli, start_cli, wait_for
+
+# --- exit statuses and one-line errors -------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["tune", "--seed=-1"], "--seed must be an integer from 0 to 4294967295"),
+        (["tune", "--seed", "4294967296"], "--seed must be an integer from 0 to 4294967295"),
+        (["tune", "--den", "1", "10.6", "1e300"], "--den: a0 = 1e+300 is beyond"),
+        (["tune", "--json", "--controller", "i_pd", "--den", "1", "10.6", "40"], "complex: no real pole to cancel"),
+        (["table", "--num", "1e300"], "--num: b = 1e+300 is beyond"),
+        (["run", "--controller", "pd_i", "--set", "pd_i.K_i=1e308", "--duration", "0.1"],
+         "pd_i.K_i = 1e+308: PD-I controller"),
+        (["run", "--controller", "pd", "--set", "pd.K_pc=1e308", "--duration", "0.1"], "overflow float64"),
+    ],
+)
+def test_bad_numbers_are_one_line_and_exit_2(args, expected, capsys):
+    assert cli.main(args) == 2
+    assert expected in one_error_line(capsys.readouterr().err, args[0])
+
+
+_CRASH = (
+    "import sys; from auvmj import cli; from auvmj.commands import table\n"
+    "def broken(args):\n    raise ZeroDivisionError('a bug\\non two lines')\n"
+    "table.run = broken\nsys.exit(cli.main(['table']))\n"
+)
+
+
+def test_an_unexpected_exception_is_one_line_and_exit_3(tmp_path):
+    # A bug is injected into a real command: no command has a known one to test against.
+    env = {k: v for k, v in os.environ.items() if k != "AUVMJ_DEBUG"}
+    done = subprocess.run([sys.executable, "-c", _CRASH], capture_output=True, text=True, cwd=tmp_path, env=env)
+    assert done.returncode == 3
+    assert done.stderr == (
+        "auvmj: internal error: ZeroDivisionError: a bug on two lines (AUVMJ_DEBUG=1 shows the traceback)\n"
+    )
+    debug = subprocess.run([sys.executable, "-c", _CRASH], capture_output=True, text=True, cwd=tmp_path,
+                           env={**env, "AUVMJ_DEBUG": "1"})
+    assert debug.returncode == 3
+    assert "Traceback (most recent call last)" in debug.stderr and "in broken" in debug.stderr
+    assert debug.stderr.rstrip().endswith("(AUVMJ_DEBUG=1 shows the traceback)")
+
+
+# --- streams -------------------------------------------------------------------------------------
+
+
+def test_a_closed_pipe_ends_quietly(tmp_path):
+    # `auvmj table --json | head -0`: the reader is gone before the first write.
+    p = subprocess.Popen([*CLI, "table", "--json"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()
+    err = p.stderr.read()
+    assert p.wait(timeout=120) == 128 + signal.SIGPIPE
+    assert err == b""  # no message, no "Exception ignored ... BrokenPipeError" at exit
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
+@pytest.mark.parametrize("args", [["table"], ["table", "--json"]])
+def test_a_full_output_device_is_one_line_and_exit_2(tmp_path, args):
+    with open("/dev/full", "w") as full:
+        done = subprocess.run([*CLI, *args], cwd=tmp_path, stdout=full, stderr=subprocess.PIPE, text=True,
+                              timeout=120)
+    assert done.returncode == 2
+    assert one_error_line(done.stderr, "table").endswith("cannot write to standard output: No space left on device")
+
+
+# --- signals -------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGHUP, 129)])
+def test_signals_during_a_run_unwind_and_exit_128_plus_the_signal(tmp_path, signum, status):
+    p = start_cli("run", "--controller", "pd", "--duration", "600", "--log", "run.mcap", cwd=tmp_path)
+    wait_for(lambda: partial_files(tmp_path), "the run to open its log", p)
+    os.kill(p.pid, signum)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == status, err
+    assert "Traceback" not in err
+    assert err.strip().splitlines()[-1].startswith("auvmj run: interrupted")
+    assert list(tmp_path.iterdir()) == [], err  # the log's finally ran: no .partial, no log
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="reads the child's memory map from Linux /proc")
+def test_ctrl_c_during_start_up_is_quiet(tmp_path):
+    # SIGINT while the CLI is still importing its commands: sent once numpy's extension is mapped
+    # into the child (its memory map, a state of the child rather than a guess about timing).
+    p = start_cli("run", "--controller", "pd", "--duration", "600", cwd=tmp_path)
+    wait_for(lambda: _has_mapped(p.pid, "numpy"), "the CLI to import numpy", p)
+    os.kill(p.pid, signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err and err.strip().endswith("interrupted")
+
+
+def _has_mapped(pid: int, name: str) -> bool:
+    try:
+        with open(f"/proc/{pid}/maps") as maps:
+            return name in maps.read()
+    except OSError:
+        return False
+
+
+# --- output paths, checked before any work ---------------------------------------------------------
+
+
+def _long_name(suffix: str) -> str:
+    return "x" * 250 + suffix
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["run", "--controller", "pd", "--log", _long_name(".mcap")], "the file name is 255 bytes"),
+        (["run", "--controller", "pd", "--log", "adir.mcap"], "is a directory"),
+        (["run", "--controller", "pd", "--log", "afile/run.mcap"], "'afile' is a file, not a directory"),
+        (["run", "--controller", "pd", "--log", "missing/run.mcap"], "the directory 'missing' does not exist"),
+        (["run", "--controller", "pd", "--log", "/proc/run.mcap"], "cannot create files in '/proc'"),
+        (["run", "--controller", "pd", "--log", "adir.mcap/"], "names a directory"),
+        (["plot", "--out", "adir.png"], "is a directory"),
+        (["plot", "--out", "afile/fig.png"], "is a file, not a directory"),
+        (["plot", "--out", _long_name(".png")], "the file name is 254 bytes"),
+        (["calibrate", "--out", "afile/m.xml"], "is a file, not a directory"),
+        (["calibrate", "--out", "/proc/m.xml"], "cannot create files in '/proc'"),
+        (["fidelity", "--log-dir", "afile"], "'afile' is a file, not a directory"),
+        (["fidelity", "--log-dir", "/proc/logs"], "cannot create the directory '/proc/logs'"),
+        (["fidelity", "--plot", "/proc/f.png"], "cannot create files in '/proc'"),
+        (["fidelity", "--plot", "afile/f.png"], "is a file, not a directory"),
+    ],
+)
+def test_unusable_output_paths_are_refused_before_any_work(tmp_path, monkeypatch, capsys, args, expected):
+    if "/proc/" in " ".join(args) and not os.path.isdir("/proc/self"):
+        pytest.skip("needs Linux /proc")
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "adir.mcap").mkdir()
+    (tmp_path / "adir.png").mkdir()
+    (tmp_path / "afile").write_text("x")
+    before = sorted(tmp_path.rglob("*"))
+    assert cli.main(args) == 2
+    assert expected in one_error_line(capsys.readouterr().err, args[0])  # one line: no "[1/10]" progress first
+    assert sorted(tmp_path.rglob("*")) == before
+
+
+@pytest.mark.parametrize(
+    "args",
+    [["run", "--controller", "pd", "--duration", "0.1", "--log", "ro/run.mcap"], ["plot", "--out", "ro/fig.png"],
+     ["calibrate", "--out", "ro/m.xml"], ["fidelity", "--log-dir", "ro/logs"]],
+)
+def test_a_read_only_file_system_is_refused_before_any_work(tmp_path, read_only_dir, monkeypatch, capsys, args):
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(args) == 2
+    assert "Read-only file system" in one_error_line(capsys.readouterr().err, args[0])
+
+
+@pytest.mark.parametrize(
+    ("args", "name"),
+    [(["run", "--controller", "pd", "--duration", "5", "--log", "small/run.mcap"], "run.mcap"),
+     (["plot", "--out", "small/fig.png"], "fig.png")],
+)
+def test_a_full_disk_is_one_line_naming_the_path_and_the_cause(tmp_path, full_disk, args, name):
+    done = run_cli(*args, cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    line = one_error_line(done.stderr, args[0])  # one line: none of the SDK's per-message warnings
+    assert f"'small/{name}': No space left on device" in line
+    assert list(full_disk.iterdir()) == []  # nothing half-written, no temporary file
+
+
+def test_the_logs_directory_deleted_during_the_run(tmp_path):
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    p = start_cli("run", "--controller", "pd", "--duration", "60", "--log", "logs/run.mcap", cwd=tmp_path)
+    wait_for(lambda: partial_files(logs), "the run to open its log", p)
+    for f in logs.iterdir():
+        f.unlink()
+    logs.rmdir()
+    _, err = p.communicate(timeout=300)
+    assert p.returncode == 2
+    assert one_error_line(err, "run").endswith("cannot write the log 'logs/run.mcap': its directory 'logs' no longer exists")
