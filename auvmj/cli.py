@@ -125,14 +125,15 @@ def _one_line(text: str) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from auvmj.interrupts import signals_unwind
+    from auvmj.interrupts import deferred, signals_unwind
 
     prefix = "auvmj"
     stdout = sys.stdout = _WatchedStream(sys.stdout)
     try:
         with signals_unwind():
             try:
-                parser = build_parser()
+                with deferred():  # Ctrl-C while the commands import waits for the imports to end:
+                    parser = build_parser()  # numpy turns an interrupted import into an ImportError
                 args = parser.parse_args(argv)
                 prefix = f"auvmj {args.command}"
                 code = _run_command(args, prefix)
@@ -166,11 +167,24 @@ def _run_command(args: argparse.Namespace, prefix: str) -> int:
         warnings.showwarning = show
 
 
+def _interruption_behind(exc: BaseException) -> KeyboardInterrupt | None:
+    """The interrupt that an exception stands for: some libraries turn a KeyboardInterrupt raised in
+    their import or callback into their own error (numpy: an ImportError)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
 def _report(exc: BaseException, prefix: str, stdout: _WatchedStream) -> int:
     """Print the one line for ``exc`` and return the exit status (see the module docstring)."""
     from auvmj.errors import AuvmjError, Interrupted
     from auvmj.outputs import USER_ERRNOS, cause
 
+    exc = _interruption_behind(exc) or exc
     if isinstance(exc, Interrupted):
         _say(f"{prefix}: interrupted ({exc.name})")
         return 128 + exc.signum

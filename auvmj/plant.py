@@ -41,13 +41,19 @@ class PitchPlant:
 
     def __post_init__(self) -> None:
         for name in ("b", "a1", "a0"):
-            value = require_finite(name, getattr(self, name))
+            object.__setattr__(self, name, require_finite(name, getattr(self, name)))
+
+    def require_linear_range(self) -> PitchPlant:
+        """This plant, if the linear layer can compute with it; else an :class:`InputError` naming the
+        coefficient beyond :data:`MAX_COEFFICIENT` (calibration has its own, physical, ranges)."""
+        for name in ("b", "a1", "a0"):
+            value = getattr(self, name)
             if abs(value) > MAX_COEFFICIENT:
                 raise InputError(
                     f"{name} = {value:g} is beyond +-{MAX_COEFFICIENT:g}: the linear model's products of "
                     "coefficients would overflow float64"
                 )
-            object.__setattr__(self, name, value)
+        return self
 
     @property
     def num(self) -> np.ndarray:

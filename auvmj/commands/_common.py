@@ -24,8 +24,9 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def plant_from_arguments(args: argparse.Namespace) -> PitchPlant:
-    """The plant of ``--num B --den 1 A1 A0`` (each defaulting to the paper's)."""
+def plant_from_arguments(args: argparse.Namespace, *, linear: bool = True) -> PitchPlant:
+    """The plant of ``--num B --den 1 A1 A0`` (each defaulting to the paper's); with ``linear``, in
+    the range the linear layer computes with (:meth:`PitchPlant.require_linear_range`)."""
     b = PAPER_PLANT.b if args.num is None else require_finite("--num", args.num)
     if b == 0.0:
         raise InputError("--num b = 0: the stern plane would have no effect on pitch")
@@ -40,7 +41,8 @@ def plant_from_arguments(args: argparse.Namespace) -> PitchPlant:
                 "divide --num and --den by it"
             )
     try:
-        return PitchPlant(b=b, a1=a1, a0=a0)
+        plant = PitchPlant(b=b, a1=a1, a0=a0)
+        return plant.require_linear_range() if linear else plant
     except InputError as exc:
         flag = "--num" if str(exc).startswith("b ") else "--den"
         raise InputError(f"{flag}: {exc}") from None

@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     from auvmj.plausibility import plausibility_report
 
     out = check_output_file(args.out, flag="--out", suffix=".xml", overwrite=args.overwrite)
-    plant = plant_from_arguments(args)
+    plant = plant_from_arguments(args, linear=False)  # build_model checks its own, physical, ranges
     timestep = DEFAULT_TIMESTEP_S if args.timestep is None else require_finite("--timestep", args.timestep)
     try:
         calibrated = build_model(plant, mode=args.mode, timestep=timestep)

@@ -115,6 +115,7 @@ def require_stable(plant: PitchPlant, controller: Controller, *, hint: str = "")
 
 
 def close_loop(plant: PitchPlant, controller: Controller, *, require_stable: bool = True) -> ClosedLoop:
+    plant.require_linear_range()
     f = controller.two_dof()
     a = plant.den
     loop = ClosedLoop(

@@ -209,6 +209,7 @@ def tune(
             raise InputError(f"max_deflection must be positive (rad), got {limit}")
         limit /= abs(amplitude)  # per unit step
     seed = require_seed("seed", seed)
+    plant.require_linear_range()
     cls = REGISTRY[controller_id]
     evaluate = objective or ItaeObjective(plant).evaluate
     count = 0
