@@ -142,7 +142,6 @@ def _check_container(path: Path, f, size: int) -> None:
 
 @dataclass
 class _Records:
-    reader: object  # the mcap SeekingReader, for the messages
     metadata: dict[str, dict[str, str]]
     counts: dict[str, int]  # messages per topic
     state_channel: object | None
@@ -172,12 +171,21 @@ def _read_records(path: Path, f) -> _Records:
         if record.name in metadata:
             raise _fail(path, f"has two {record.name!r} metadata records")
         metadata[record.name] = dict(record.metadata)
-    return _Records(reader, metadata, counts, state_channel, state_schema)
+    return _Records(metadata, counts, state_channel, state_schema)
 
 
-def _read_states(path: Path, reader, steps: int) -> tuple[np.ndarray, np.ndarray]:
+def _read_states(path: Path, f, steps: int) -> tuple[np.ndarray, np.ndarray]:
     """(time_ns (steps,), values (len(STATE_FIELDS), steps)) from the ``/auv/state`` messages, decoded
-    in batches straight into arrays of the size the status record gives."""
+    in batches straight into arrays of the size the status record gives.
+
+    The messages come from mcap's NonSeekingReader, which reads the file once in order, one chunk at
+    a time. (The SeekingReader, asked for file order, reads every chunk before it yields the first
+    message: measured, 180 MB for a 67 MB log.)
+    """
+    from mcap.reader import NonSeekingReader
+
+    f.seek(0)
+    reader = NonSeekingReader(f)
     time_ns = np.empty(steps, dtype=np.int64)
     values = np.empty((len(STATE_FIELDS), steps), dtype=np.float64)
     done = 0
@@ -315,10 +323,10 @@ def read_run_log(path: str | os.PathLike) -> RunLog:
             raise
         except Exception as exc:  # the CRCs passed, so this is a file no auvmj writer makes
             raise _fail(p, f"has MCAP records that cannot be read ({type(exc).__name__}: {exc})") from exc
-        return _checked_log(p, records)
+        return _checked_log(p, f, records)
 
 
-def _checked_log(p: Path, records: _Records) -> RunLog:
+def _checked_log(p: Path, f, records: _Records) -> RunLog:
     meta = records.metadata
     log_record = meta.get(META_LOG)
     if log_record is None:
@@ -348,7 +356,7 @@ def _checked_log(p: Path, records: _Records) -> RunLog:
     if steps < 0:
         raise _fail(p, f"has an {META_STATUS!r} record with a negative number of steps ({steps})")
     try:
-        time_ns, values = _read_states(p, records.reader, steps)
+        time_ns, values = _read_states(p, f, steps)
     except LogFormatError:
         raise
     except Exception as exc:  # the CRCs passed, so this is a file no auvmj writer makes

@@ -29,14 +29,16 @@ GEOMETRY = LogGeometry(
 METADATA = {"auvmj.run": {"controller": "bench", "amplitude_rad": "0.0174533", "step_time_s": "0.0"}}
 
 _READ = """
-import resource, sys
+import resource, sys, time
 sys.path.insert(0, {module_dir!r})
 import numpy, mcap.reader, auvmj.runlog
 from {module} import read_run_log
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+start = time.perf_counter()
 log = read_run_log({path!r})
+seconds = time.perf_counter() - start
 after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(log.steps, before, after)
+print(log.steps, before, after, seconds)
 """
 
 
@@ -52,12 +54,12 @@ def write(path: Path, steps: int) -> None:
         log.finish({"bench": True})
 
 
-def peak_mb(path: Path, module: str, module_dir: str) -> tuple[int, float]:
-    """(steps read, MB of peak resident memory the read added), in a fresh process."""
+def peak_mb(path: Path, module: str, module_dir: str) -> tuple[int, float, float]:
+    """(steps read, MB of peak resident memory the read added, seconds), in a fresh process."""
     code = _READ.format(module=module, module_dir=module_dir, path=str(path))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    steps, before, after = (int(x) for x in out)
-    return steps, (after - before) / 1024.0  # ru_maxrss is in KiB on Linux
+    steps, before, after = (int(x) for x in out[:3])
+    return steps, (after - before) / 1024.0, float(out[3])  # ru_maxrss is in KiB on Linux
 
 
 def main() -> None:
@@ -70,17 +72,17 @@ def main() -> None:
         write(path, args.steps)
         size_mb = path.stat().st_size / 1e6
         arrays_mb = args.steps * 8 * 8 / 1e6
-        steps, new_mb = peak_mb(path, "auvmj.runlog_read", tmp)
+        steps, new_mb, new_s = peak_mb(path, "auvmj.runlog_read", tmp)
         print(f"{steps} steps, file {size_mb:.0f} MB, decoded arrays {arrays_mb:.0f} MB")
-        print(f"streaming reader: peak memory +{new_mb:.0f} MB ({new_mb / arrays_mb:.2f}x the arrays)")
+        print(f"streaming reader: peak memory +{new_mb:.0f} MB ({new_mb / arrays_mb:.2f}x the arrays), {new_s:.1f} s")
         if args.old:
             root = Path(__file__).resolve().parents[1]
             old = subprocess.run(["git", "-C", str(root), "show", f"{args.old}:auvmj/runlog_read.py"],
                                  capture_output=True, text=True, check=True).stdout
             (Path(tmp) / "old_runlog_read.py").write_text(old)
-            _, old_mb = peak_mb(path, "old_runlog_read", tmp)
+            _, old_mb, old_s = peak_mb(path, "old_runlog_read", tmp)
             print(f"reader of {args.old}: peak memory +{old_mb:.0f} MB ({old_mb / arrays_mb:.2f}x the arrays, "
-                  f"{old_mb / new_mb:.1f}x the streaming reader)")
+                  f"{old_mb / new_mb:.1f}x the streaming reader), {old_s:.1f} s")
 
 
 if __name__ == "__main__":
