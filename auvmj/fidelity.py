@@ -187,14 +187,6 @@ def run_fidelity(
     check_engine(engine)
     modes = tuple(dict.fromkeys(modes))
     controllers: list[Controller] = [make(cid) for cid in dict.fromkeys(controller_ids)]
-    if log_dir is not None:  # every output checked before the first simulation
-        from auvmj.outputs import check_output_dir
-        from auvmj.runlog import check_log_path
-
-        log_dir = check_output_dir(log_dir, flag="log directory")
-        for mode in modes:
-            for c in controllers:
-                check_log_path(log_dir / f"{c.id}_{mode}.mcap", overwrite=True)
     needed = set(modes) | ({"ideal", "realistic"} if attribute and "realistic" in modes else set())
     models = {mode: build_model(mode=mode) for mode in sorted(needed)}
     # One list of runs: the reported one per (mode, controller), then what the attribution needs.
@@ -219,8 +211,13 @@ def run_fidelity(
     for k in keys:  # every episode, before the first runs or a directory is made
         check_episode(runs[k], models[runs[k].mode], names=names)
     linear_of = {c.id: close_loop(PAPER_PLANT, c).metrics(amplitude=amplitude_rad) for c in controllers}
-    if log_dir is not None:
-        log_dir.mkdir(parents=True, exist_ok=True)
+    if log_dir is not None:  # made, and every log name checked, before the first run
+        from auvmj.outputs import check_output_dir
+        from auvmj.runlog import check_log_path
+
+        check_output_dir(log_dir, flag="log directory")
+        for path in logs.values():
+            check_log_path(path, overwrite=True)
     episodes = dict(zip(keys, run_episodes(
         [runs[k] for k in keys], models=[models[runs[k].mode] for k in keys], engine=engine, threads=threads,
         log_paths=[logs.get(k) for k in keys], overwrite=True, progress=progress,  # the names it gives itself

@@ -73,13 +73,17 @@ def _probe(directory: Path, flag: str, path: Path) -> None:
         os.unlink(probe)
 
 
-def _make_directory(directory: Path, flag: str, path: Path) -> None:
-    """Create ``directory`` and its parents; one line naming the part in the way if that fails."""
+def _check_directory(directory: Path, flag: str, path: Path, *, create: bool) -> None:
+    """Create ``directory`` and its parents (or, without ``create``, check that they could be: the
+    nearest existing ancestor is a directory that takes new files); one line naming what is in the way."""
     for ancestor in (directory, *directory.parents):
         if ancestor.exists() or ancestor.is_symlink():
             if not ancestor.is_dir():
                 raise InputError(f"{flag} {str(path)!r}: {str(ancestor)!r} is a file, not a directory")
             break
+    if not create:
+        _probe(ancestor, flag, path)
+        return
     try:
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -120,8 +124,9 @@ def check_output_file(
     ``flag`` is what the user typed (``--log``), named in every message. Refused: a name of the
     wrong shape (:func:`check_output_name`), a name too long for the file system (with room for
     the temporary file), a directory or another non-regular file (a device, a FIFO) at ``path``, an
-    existing file unless ``overwrite``, a parent that is a file, a missing directory (created when
-    ``make_parents``), and a directory where no file can be created.
+    existing file unless ``overwrite``, a parent that is a file, a missing directory (unless
+    ``make_parents``: then it must be one that can be made, and the writer makes it), and a
+    directory where no file can be created.
     """
     text = check_output_name(flag, path, suffix)
     p = Path(text)
@@ -129,12 +134,10 @@ def check_output_file(
         raise InputError(f"{flag} {text!r} is a directory; expected a file name ending in {suffix}")
     parent = p.parent
     if not parent.is_dir():
+        _check_directory(parent, flag, p, create=False)  # a file in the way is said as such
         if not make_parents:
-            for ancestor in (parent, *parent.parents):
-                if ancestor.exists() and not ancestor.is_dir():
-                    raise InputError(f"{flag} {text!r}: {str(ancestor)!r} is a file, not a directory")
             raise InputError(f"{flag} {text!r}: the directory {str(parent)!r} does not exist")
-        _make_directory(parent, flag, p)
+        return p  # its directories can be made: the writer makes them (nothing is made before the work)
     limit = _name_max(parent) - _TEMPORARY_EXTRA
     length = len(os.fsencode(p.name))
     if length > limit:
@@ -157,13 +160,17 @@ def check_output_file(
     return p
 
 
-def check_output_dir(path: str | os.PathLike, *, flag: str) -> Path:
-    """Create the directory ``path`` if needed and check that files can be created in it."""
+def check_output_dir(path: str | os.PathLike, *, flag: str, create: bool = True) -> Path:
+    """Create the directory ``path`` if needed and check that files can be created in it; without
+    ``create``, only check that it exists as such or could be made (for checks before the work)."""
     text = os.fspath(path) if isinstance(path, (str, os.PathLike)) else None
     if not isinstance(text, str) or not text:
         raise InputError(f"{flag} needs a directory, got {path!r}")
     p = Path(text)
-    _make_directory(p, flag, p)
+    if not create and not p.is_dir():
+        _check_directory(p, flag, p, create=False)
+        return p
+    _check_directory(p, flag, p, create=True)
     _probe(p, flag, p)
     return p
 
@@ -183,14 +190,15 @@ def temporary_file(path: Path) -> tuple[int, Path]:
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None], *, what: str = "") -> Path:
-    """Write a file through ``write(binary_file)`` to its own temporary file, then rename it to
-    ``path``. On any error or interruption the temporary file is removed and ``path`` is untouched;
+    """Write a file through ``write(binary_file)`` to its own temporary file (its directory made if
+    missing), then rename it to ``path``. On any error or interruption the temporary file is removed and ``path`` is untouched;
     an OSError becomes an :class:`OutputError` naming ``path`` and the cause."""
     from auvmj.interrupts import deferred
 
     p = Path(path)
     tmp: Path | None = None
     try:
+        p.parent.mkdir(parents=True, exist_ok=True)
         with deferred():  # the temporary file is recorded before a signal can unwind
             fd, tmp = temporary_file(p)
         with os.fdopen(fd, "wb") as f:

@@ -52,8 +52,9 @@ def partial_files(directory: Path) -> list[Path]:
 
 
 def one_error_line(stderr: str, command: str) -> str:
-    """The stderr of a refused command: exactly one line, ``auvmj COMMAND: error: ...``, no traceback."""
-    lines = [line for line in stderr.splitlines() if line.strip()]
+    """The stderr of a refused command: exactly one error line, ``auvmj COMMAND: error: ...``, no
+    traceback (the command's own one-line warnings before it aside)."""
+    lines = [line for line in stderr.splitlines() if line.strip() and not line.startswith(f"auvmj {command}: warning: ")]
     assert "Traceback" not in stderr, stderr
     assert len(lines) == 1, stderr
     assert lines[0].startswith(f"auvmj {command}: error: "), stderr

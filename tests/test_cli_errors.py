@@ -26,9 +26,12 @@ from conftest import CLI, one_error_line, partial_files, run_cli, start_cli, wai
         (["tune", "--den", "1", "10.6", "1e300"], "--den: a0 = 1e+300 is beyond"),
         (["tune", "--json", "--controller", "i_pd", "--den", "1", "10.6", "40"], "complex: no real pole to cancel"),
         (["table", "--num", "1e300"], "--num: b = 1e+300 is beyond"),
-        (["run", "--controller", "pd_i", "--set", "pd_i.K_i=1e308", "--duration", "0.1"],
+        # past the linear stability check (which refuses them too), the sampled controller refuses them
+        (["run", "--controller", "pd_i", "--set", "pd_i.K_i=1e308", "--duration", "0.1", "--allow-unstable"],
          "pd_i.K_i = 1e+308: PD-I controller"),
-        (["run", "--controller", "pd", "--set", "pd.K_pc=1e308", "--duration", "0.1"], "overflow float64"),
+        (["run", "--controller", "pd", "--set", "pd.K_pc=1e308", "--duration", "0.1", "--allow-unstable"],
+         "overflow float64"),
+        (["run", "--controller", "pd_i", "--set", "pd_i.K_i=1e308", "--duration", "0.1"], "unstable closed loop"),
     ],
 )
 def test_bad_numbers_are_one_line_and_exit_2(args, expected, capsys):
@@ -137,7 +140,7 @@ def _long_name(suffix: str) -> str:
         (["calibrate", "--out", "afile/m.xml"], "is a file, not a directory"),
         (["calibrate", "--out", "/proc/m.xml"], "cannot create files in '/proc'"),
         (["fidelity", "--log-dir", "afile"], "'afile' is a file, not a directory"),
-        (["fidelity", "--log-dir", "/proc/logs"], "cannot create the directory '/proc/logs'"),
+        (["fidelity", "--log-dir", "/proc/logs"], "cannot create files in '/proc'"),
         (["fidelity", "--plot", "/proc/f.png"], "cannot create files in '/proc'"),
         (["fidelity", "--plot", "afile/f.png"], "is a file, not a directory"),
     ],

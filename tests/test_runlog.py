@@ -299,8 +299,8 @@ def test_time_going_backwards_is_refused_and_the_log_kept_incomplete(tmp_path):
     ("make_path", "message"),
     [
         (lambda d: d / "missing" / "run.mcap", "does not exist"),
-        (lambda d: d, "must name a file ending in .mcap"),
-        (lambda d: d / "run.txt", "must name a file ending in .mcap"),
+        (lambda d: d, "must end in .mcap"),
+        (lambda d: d / "run.txt", "must end in .mcap"),
         (lambda d: (d / "dir.mcap").mkdir() or d / "dir.mcap", "is a directory"),
         (lambda d: (d / "file").write_text("x") and d / "file" / "run.mcap", "is a file, not a directory"),
     ],

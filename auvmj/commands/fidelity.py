@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot is not None:  # every output checked before the first simulation
         check_output_file(args.plot, flag="--plot", suffix=".png", make_parents=True)
     if not args.no_logs:
-        check_output_dir(args.log_dir, flag="--log-dir")
+        check_output_dir(args.log_dir, flag="--log-dir", create=False)  # made once the inputs are checked
     rows = run_fidelity(
         amplitude_rad=amplitude, modes=modes, controller_ids=ids, duration_s=args.duration,
         log_dir=None if args.no_logs else args.log_dir, progress=progress_printer(NAME, quiet=args.json),

@@ -64,7 +64,6 @@ def save_png(fig, path: str | Path, *, dpi: int) -> Path:
 
     path = Path(path)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
     try:
         return atomic_write(path, lambda f: fig.savefig(f, dpi=dpi, format="png"), what="the plot")
     finally:
