@@ -6,8 +6,7 @@ file and of the decoded arrays (8 arrays of 8 bytes per step: the floor for any 
 them). ``--old REV`` also reads it with the reader of git revision REV (e.g. ``bcc844f``, which
 loaded the file whole and built a Python list per message), for the ratio.
 
-Measured on the development machine (2 cores, Python 3.11), 1,000,000 steps, a 141 MB file:
-the streaming reader added 110 MB (the arrays are 64 MB), the reader of bcc844f 1,880 MB.
+The figures measured when this was written are in the commit that added them to this docstring.
 """
 
 from __future__ import annotations
