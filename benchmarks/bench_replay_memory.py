@@ -6,7 +6,10 @@ file and of the decoded arrays (8 arrays of 8 bytes per step: the floor for any 
 them). ``--old REV`` also reads it with the reader of git revision REV (e.g. ``bcc844f``, which
 loaded the file whole and built a Python list per message), for the ratio.
 
-The figures measured when this was written are in the commit that added them to this docstring.
+Measured (2 shared cores under load, Python 3.11, mcap 1.6), 1,000,000 steps of random values, a
+225 MB file (64 MB of decoded arrays): the streaming reader +71 MB peak (1.1x the arrays) in 162 s;
+the reader of bcc844f +1,173 MB (18x the arrays, 16.6x the streaming reader) in 224 s. The peak is
+VmHWM after resetting it through /proc/self/clear_refs, so it is the read's alone.
 """
 
 from __future__ import annotations
@@ -32,14 +35,28 @@ import resource, sys, time
 sys.path.insert(0, {module_dir!r})
 import numpy, mcap.reader, auvmj.runlog
 from {module} import read_run_log
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
+def status_kib(key):
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith(key + ":"))
+
+
+try:  # Linux: reset the peak to the current size, so the peak is the read's alone
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")
+    before = status_kib("VmRSS")
+except OSError:
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 start = time.perf_counter()
 log = read_run_log({path!r})
 seconds = time.perf_counter() - start
-after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+try:
+    after = status_kib("VmHWM")
+except OSError:
+    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 print(log.steps, before, after, seconds)
 """
-
 
 def write(path: Path, steps: int) -> None:
     rng = np.random.default_rng(0)
@@ -58,7 +75,7 @@ def peak_mb(path: Path, module: str, module_dir: str) -> tuple[int, float, float
     code = _READ.format(module=module, module_dir=module_dir, path=str(path))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     steps, before, after = (int(x) for x in out[:3])
-    return steps, (after - before) / 1024.0, float(out[3])  # ru_maxrss is in KiB on Linux
+    return steps, (after - before) / 1024.0, float(out[3])  # KiB
 
 
 def main() -> None:
