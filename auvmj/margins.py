@@ -303,13 +303,7 @@ def plot_margins(rows: Sequence[MarginsRow], path) -> str:
         ax.set_ylim(-lim, lim)
         ax.set_aspect("equal")
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    from pathlib import Path
+    from auvmj.linear.plotting import save_png
 
-    out = Path(path)
-    tmp = out.with_name(out.name + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(out)
-    return str(out)
+    return str(save_png(fig, path, dpi=110))  # its own temporary file, renamed when complete
 

@@ -39,8 +39,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--injection must be a small positive angle in rad (0 < A < 0.1), got {args.injection}")
     if args.threads is not None and args.threads < 1:
         raise InputError(f"--threads must be a positive whole number, got {args.threads}")
-    if args.plot is not None and not args.plot.lower().endswith(".png"):
-        raise InputError(f"--plot must name a .png file, got {args.plot}")
+    if args.plot is not None:  # before any work, as every command's outputs (auvmj.outputs)
+        from auvmj.outputs import check_output_file
+
+        check_output_file(args.plot, flag="--plot", suffix=".png", make_parents=True)
     rows = run_margins(ids, args.mode, amplitude_rad=args.injection, threads=args.threads)
     if args.plot is not None:
         print(f"wrote {plot_margins(rows, args.plot)}", file=sys.stderr, flush=True)
