@@ -49,6 +49,7 @@ import scipy.optimize
 from auvmj.errors import InputError
 from auvmj.identify import (
     ACTUATOR,
+    DISTURBANCE_ACTUATOR,
     HINGE_JOINT,
     MODE_TEXT,
     PITCH_JOINT,
@@ -62,6 +63,7 @@ from auvmj.vehicle import DEFAULT_VEHICLE, VehicleDescription
 __all__ = [
     "ACTUATOR",
     "DEFAULT_TIMESTEP_S",
+    "DISTURBANCE_ACTUATOR",
     "HINGE_JOINT",
     "MODES",
     "PITCH_JOINT",
@@ -134,6 +136,10 @@ class CalibrationParams:
     servo_time_constant_s: float
     servo_rate_limit_rad_s: float
     deflection_limit_rad: float
+    # The `disturbance` motor's gear: MuJoCo's implicit damping makes a moment M on the pitch joint
+    # felt as M / (J + D dt / 2) rather than M / J; the gear scales it back, exactly as the stern-plane
+    # moment is scaled by the discrete-corrected b (gear = b_corrected / b), so ctrl is the moment in N m.
+    disturbance_gear: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -399,6 +405,7 @@ def solve_parameters(
         servo_time_constant_s=servo.time_constant_s if realistic else 0.0,
         servo_rate_limit_rad_s=servo.rate_limit_rad_s if realistic else 0.0,
         deflection_limit_rad=servo.deflection_limit_rad,
+        disturbance_gear=coefficients.b / plant.b,
     )
 
 
@@ -524,6 +531,10 @@ def render_mjcf(params: CalibrationParams, plant: PitchPlant, vehicle: VehicleDe
 
   <actuator>
 {actuator}
+    <!-- An external pitch moment on the hull (N m, positive nose up): waves, currents, a payload; the
+         run feeds it a precomputed sequence (0 when none). gear = {_f(p.disturbance_gear)} cancels the
+         1/(J + D dt/2) of MuJoCo's implicit damping, so the hull feels ctrl N m. -->
+    <motor name="{DISTURBANCE_ACTUATOR}" joint="{PITCH_JOINT}" gear="{_f(p.disturbance_gear)}" ctrllimited="false"/>
   </actuator>
 
   <sensor>
@@ -534,7 +545,7 @@ def render_mjcf(params: CalibrationParams, plant: PitchPlant, vehicle: VehicleDe
 
   <keyframe>
     <!-- Level trim at the forward speed of the model card, plane centred. -->
-    <key name="{TRIM_KEYFRAME}" qpos="0 0" qvel="0 0" ctrl="0"{key_act}/>
+    <key name="{TRIM_KEYFRAME}" qpos="0 0" qvel="0 0" ctrl="0 0"{key_act}/>
   </keyframe>
 </mujoco>
 """

@@ -25,6 +25,7 @@ from auvmj.plant import PitchPlant
 PITCH_JOINT = "pitch"
 HINGE_JOINT = "stern_plane_hinge"
 ACTUATOR = "stern_plane"
+DISTURBANCE_ACTUATOR = "disturbance"
 TRIM_KEYFRAME = "trim"
 MODE_TEXT = "auvmj_mode"
 
@@ -152,7 +153,10 @@ def identify(model: mujoco.MjModel, linearization: tuple[np.ndarray, np.ndarray]
         # What reaches the pitch other than through that output (the command does only through it).
         through = np.outer(deflection, np.append(a[output], b[output]))
         rest = np.hstack([a[rows], b[rows]]) - through
-        others = np.delete(rest, rows + [output], axis=1)
+        # the disturbance motor acts on the pitch by design: not a coupling of the stern plane
+        disturbance = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, DISTURBANCE_ACTUATOR)
+        skip = rows + [output] + ([a.shape[1] + disturbance] if disturbance >= 0 else [])
+        others = np.delete(rest, skip, axis=1)
     else:
         raise InputError(f"unknown mode '{mode}' in the model (expected 'ideal' or 'realistic')")
     coefficients = continuous_pitch_coefficients(a[np.ix_(rows, rows)], deflection, model.opt.timestep)

@@ -12,21 +12,27 @@ the MCAP ``log_time`` and ``publish_time`` and for every message's own ``timesta
   the hull as an ellipsoid (length x diameter x diameter) in frame ``hull`` and the stern plane as a
   box (chord x span x thickness) in frame ``stern_plane``; Foxglove sizes are full lengths.
 - ``/auv/state`` (JSON, schema ``auvmj.PitchState`` in ``jsonschema``), one message per control
-  step: ``theta``, ``theta_ref``, ``delta_cmd``, ``delta``, ``error`` in rad and ``q`` in rad/s.
+  step: ``theta``, ``theta_ref``, ``delta_cmd``, ``delta``, ``error`` in rad and ``q`` in rad/s (the
+  truth), ``theta_measured`` (rad) and ``q_measured`` (rad/s), what the controller saw, and
+  ``disturbance_Nm``, the external pitch moment (N m). Version 1 logs had the first six only.
   Numbers are the shortest text that reads back to the same float64; a non-finite value (JSON has
   no NaN) is written as ``null`` and reads back as NaN.
 
 Metadata records (MCAP metadata: name -> {str: str}), in this order:
 
-- ``auvmj.log`` (writer): ``format`` (``auvmj-runlog/1``), ``time``, ``state_fields``, frames,
+- ``auvmj.log`` (writer): ``format`` (``auvmj-runlog/2``), ``time``, ``state_fields``, frames,
   topics, and ``geometry.*`` (metres, repr of the float).
 - ``auvmj.versions`` (writer): ``python`` and the installed versions of the packages in
   :data:`VERSIONED_PACKAGES`, read with :mod:`importlib.metadata` ("not installed" if absent).
 - the caller's records, sorted by name, keys sorted. The closed-loop code supplies
   ``auvmj.run`` (``controller``, ``params`` as JSON, ``mode``, ``amplitude_rad`` and
   ``step_time_s``, which ``auvmj replay`` needs, optionally ``metrics_u`` naming the state field
-  the metrics took as actuator signal, default ``delta_cmd``, and ``settling_band``, default 0.02),
-  ``auvmj.model`` (``path``, ``sha256``) and ``auvmj.calibration``. Empty records are not stored
+  the metrics took as actuator signal, default ``delta_cmd``, and ``settling_band``, default 0.02;
+  since version 2 also ``reference_kind`` (step metrics only for ``step``), ``transient_s``,
+  ``deflection_limit_rad`` and ``rate_limit_rad_s`` (``none`` in ideal mode), for the tracking
+  figures), ``auvmj.model`` (``path``, ``sha256``), ``auvmj.calibration`` and, for a run of a
+  scenario, ``auvmj.scenario`` (``toml``: the resolved scenario, which ``auvmj run --scenario-from``
+  runs again). Empty records are not stored
   (MCAP writers drop them). The four names the writer writes itself are refused.
 - ``auvmj.metrics`` (writer, at :meth:`RunLogWriter.finish`): each metric name -> its value as JSON
   text (``12.5``, ``true``, ``null``, ``NaN``), so types survive the string map.
@@ -46,7 +52,7 @@ printing a warning per message. Any other exception writes a complete, readable 
 and lets the exception propagate. A successful finish removes a stale ``NAME.incomplete.mcap`` only
 if it is an auvmj log marked incomplete.
 
-Speed: :meth:`RunLogWriter.log_step` only appends seven floats to a buffer (well under 1 us); every
+Speed: :meth:`RunLogWriter.log_step` only appends ten floats to a buffer (well under 1 us); every
 ``block_steps`` steps and at the end the block is encoded with numpy (protobuf transforms from a
 fixed layout, JSON numbers by orjson) and handed to the Foxglove SDK's MCAP writer.
 ``benchmarks/bench_log_write.py`` measures the whole cost per control step.
@@ -75,9 +81,13 @@ from auvmj.interrupts import deferred
 from auvmj.outputs import check_output_file, output_error, temporary_file
 from auvmj.plant import require_finite
 
-LOG_FORMAT = "auvmj-runlog/1"
-STATE_FIELDS = ("theta", "theta_ref", "q", "delta_cmd", "delta", "error")
-STATE_UNITS = {"theta": "rad", "theta_ref": "rad", "q": "rad/s", "delta_cmd": "rad", "delta": "rad", "error": "rad"}
+LOG_FORMAT = "auvmj-runlog/2"
+# Version 1 (still read by auvmj.runlog_read) had the first six fields only.
+V1_STATE_FIELDS = ("theta", "theta_ref", "q", "delta_cmd", "delta", "error")
+STATE_FIELDS = (*V1_STATE_FIELDS, "theta_measured", "q_measured", "disturbance_Nm")
+FORMAT_FIELDS = {"auvmj-runlog/1": V1_STATE_FIELDS, LOG_FORMAT: STATE_FIELDS}
+STATE_UNITS = {"theta": "rad", "theta_ref": "rad", "q": "rad/s", "delta_cmd": "rad", "delta": "rad", "error": "rad",
+               "theta_measured": "rad", "q_measured": "rad/s", "disturbance_Nm": "N m"}
 
 TOPIC_TF = "/tf"
 TOPIC_SCENE = "/auv/scene"
@@ -220,6 +230,9 @@ def state_json_schema() -> dict:
         "delta_cmd": "stern-plane deflection commanded by the controller",
         "delta": "stern-plane deflection reached",
         "error": "theta_ref - theta",
+        "theta_measured": "pitch as the controller saw it (the scenario's sensor model)",
+        "q_measured": "pitch rate as the controller saw it",
+        "disturbance_Nm": "external pitch moment on the hull from this time on",
     }
     return {
         "title": STATE_SCHEMA_NAME,
@@ -515,9 +528,21 @@ class RunLogWriter:
         return self._steps + len(self._buffer) // (1 + len(STATE_FIELDS))
 
     def log_step(
-        self, t_s: float, theta: float, theta_ref: float, q: float, delta_cmd: float, delta: float, error: float
+        self,
+        t_s: float,
+        theta: float,
+        theta_ref: float,
+        q: float,
+        delta_cmd: float,
+        delta: float,
+        error: float,
+        theta_measured: float | None = None,
+        q_measured: float | None = None,
+        disturbance_Nm: float = 0.0,
     ) -> None:
-        """Record one control step: simulated time (s), angles (rad), pitch rate q (rad/s).
+        """Record one control step: simulated time (s), angles (rad), pitch rate q (rad/s), the
+        measurements the controller saw (default: the truth, perfect sensors) and the disturbance
+        moment (N m).
 
         Cheap: values are only buffered; times are checked (finite, >= 0, non-decreasing) when the
         block is encoded, every ``block_steps`` steps and at the end. The log keeps the time as
@@ -526,7 +551,9 @@ class RunLogWriter:
         if self._finished or self._closed:
             raise RuntimeError("RunLogWriter.log_step() after finish() or after the log was closed")
         buffer = self._buffer
-        buffer.extend((t_s, theta, theta_ref, q, delta_cmd, delta, error))
+        buffer.extend((t_s, theta, theta_ref, q, delta_cmd, delta, error,
+                       theta if theta_measured is None else theta_measured, q if q_measured is None else q_measured,
+                       disturbance_Nm))
         if len(buffer) >= self._block_values:
             self._flush()
 

@@ -30,6 +30,7 @@ import numpy as np
 
 from auvmj.errors import InputError, LogFormatError
 from auvmj.runlog import (
+    FORMAT_FIELDS,
     LOG_FORMAT,
     META_LOG,
     META_METRICS,
@@ -68,6 +69,11 @@ class RunLog:
     error: np.ndarray  # rad
     metadata: dict[str, dict[str, str]] = field(repr=False)
     metrics: dict[str, object] = field(repr=False)
+    # Since format 2 (None in a version 1 log): what the controller saw, and the disturbance moment.
+    theta_measured: np.ndarray | None = None  # rad
+    q_measured: np.ndarray | None = None  # rad/s
+    disturbance_Nm: np.ndarray | None = None  # N m
+    format: str = LOG_FORMAT
 
     @property
     def steps(self) -> int:
@@ -77,7 +83,10 @@ class RunLog:
         """The state field ``name`` (one of :data:`auvmj.runlog.STATE_FIELDS`)."""
         if name not in STATE_FIELDS:
             raise InputError(f"unknown state field {name!r}; expected one of {', '.join(STATE_FIELDS)}")
-        return getattr(self, name)
+        value = getattr(self, name)
+        if value is None:
+            raise InputError(f"run log {str(self.path)!r} ({self.format}) has no state field {name!r}")
+        return value
 
 
 def _fail(path: Path, what: str) -> LogFormatError:
@@ -174,8 +183,8 @@ def _read_records(path: Path, f) -> _Records:
     return _Records(metadata, counts, state_channel, state_schema)
 
 
-def _read_states(path: Path, f, steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """(time_ns (steps,), values (len(STATE_FIELDS), steps)) from the ``/auv/state`` messages, decoded
+def _read_states(path: Path, f, steps: int, fields: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """(time_ns (steps,), values (len(fields), steps)) from the ``/auv/state`` messages, decoded
     in batches straight into arrays of the size the status record gives.
 
     The messages come from mcap's NonSeekingReader, which reads the file once in order, one chunk at
@@ -187,7 +196,7 @@ def _read_states(path: Path, f, steps: int) -> tuple[np.ndarray, np.ndarray]:
     f.seek(0)
     reader = NonSeekingReader(f)
     time_ns = np.empty(steps, dtype=np.int64)
-    values = np.empty((len(STATE_FIELDS), steps), dtype=np.float64)
+    values = np.empty((len(fields), steps), dtype=np.float64)
     done = 0
     times: list[int] = []
     payloads: list[bytes] = []
@@ -195,7 +204,7 @@ def _read_states(path: Path, f, steps: int) -> tuple[np.ndarray, np.ndarray]:
     def decode() -> None:
         nonlocal done
         n = len(payloads)
-        values[:, done : done + n] = _decode_states(path, times, payloads, first=done).T
+        values[:, done : done + n] = _decode_states(path, times, payloads, fields, first=done).T
         time_ns[done : done + n] = times
         done += n
         times.clear()
@@ -216,8 +225,10 @@ def _read_states(path: Path, f, steps: int) -> tuple[np.ndarray, np.ndarray]:
     return time_ns, values
 
 
-def _decode_states(path: Path, times: list[int], payloads: list[bytes], first: int = 0) -> np.ndarray:
-    """(messages, len(STATE_FIELDS)) float64 from the JSON messages; null reads as NaN. ``first``:
+def _decode_states(
+    path: Path, times: list[int], payloads: list[bytes], fields: tuple[str, ...], first: int = 0
+) -> np.ndarray:
+    """(messages, len(fields)) float64 from the JSON messages; null reads as NaN. ``first``:
     the index of the first message in the file, for the messages."""
     try:
         messages = json.loads(b"[" + b",".join(payloads) + b"]")
@@ -234,15 +245,15 @@ def _decode_states(path: Path, times: list[int], payloads: list[bytes], first: i
     rows = []
     for k, message in enumerate(messages):
         try:
-            rows.append([message[name] for name in STATE_FIELDS])
+            rows.append([message[name] for name in fields])
         except (KeyError, TypeError):
-            missing = [name for name in STATE_FIELDS if not isinstance(message, dict) or name not in message]
+            missing = [name for name in fields if not isinstance(message, dict) or name not in message]
             raise _fail(
                 path,
                 f"has {TOPIC_STATE} message {first + k} (t = {times[k]} ns) without the field(s) {', '.join(missing)}",
             ) from None
     try:
-        values = np.array(rows, dtype=np.float64).reshape(len(rows), len(STATE_FIELDS))
+        values = np.array(rows, dtype=np.float64).reshape(len(rows), len(fields))
     except (TypeError, ValueError) as exc:
         raise _fail(path, f"has non-numeric values in {TOPIC_STATE} messages: {exc}") from None
     return values
@@ -331,8 +342,10 @@ def _checked_log(p: Path, f, records: _Records) -> RunLog:
     log_record = meta.get(META_LOG)
     if log_record is None:
         raise _fail(p, f"is not an auvmj run log: it has no {META_LOG!r} metadata record")
-    if log_record.get("format") != LOG_FORMAT:
-        raise _fail(p, f"has log format {log_record.get('format')!r}; this auvmj reads {LOG_FORMAT!r}")
+    log_format = log_record.get("format")
+    if log_format not in FORMAT_FIELDS:
+        raise _fail(p, f"has log format {log_format!r}; this auvmj reads {' and '.join(map(repr, FORMAT_FIELDS))}")
+    fields = FORMAT_FIELDS[log_format]
     status_record = meta.get(META_STATUS)
     if status_record is None:
         raise _fail(p, f"has no {META_STATUS!r} metadata record: its writer did not finish it")
@@ -356,14 +369,14 @@ def _checked_log(p: Path, f, records: _Records) -> RunLog:
     if steps < 0:
         raise _fail(p, f"has an {META_STATUS!r} record with a negative number of steps ({steps})")
     try:
-        time_ns, values = _read_states(p, f, steps)
+        time_ns, values = _read_states(p, f, steps, fields)
     except LogFormatError:
         raise
     except Exception as exc:  # the CRCs passed, so this is a file no auvmj writer makes
         raise _fail(p, f"has MCAP records that cannot be read ({type(exc).__name__}: {exc})") from exc
     if time_ns.size >= 2 and np.any(np.diff(time_ns) < 0):
         raise _fail(p, f"has {TOPIC_STATE} messages out of time order")
-    signals = dict(zip(STATE_FIELDS, values))
+    signals = dict(zip(fields, values))
     return RunLog(
         path=p,
         status=status,
@@ -372,5 +385,6 @@ def _checked_log(p: Path, f, records: _Records) -> RunLog:
         time_s=time_ns / 1e9,
         metadata=meta,
         metrics=_decode_metrics(p, meta.get(META_METRICS, {})),
+        format=log_format,
         **signals,
     )

@@ -183,7 +183,7 @@ def test_the_control_chunk_seam_gives_the_open_loop_trajectory_of_mj_step(realis
     sequence = 0.3 * np.sin(np.arange(50) / 5.0)
 
     def override(indices, k, chunk):
-        assert indices.tolist() == [0] and chunk.shape == (1, 10, 1)
+        assert indices.tolist() == [0] and chunk.shape == (1, 10, 2)  # stern plane, disturbance
         chunk[:, :, 0] = sequence[k]
 
     got = run_batch([config], models=realistic, exogenous=override).episode(0)
@@ -246,7 +246,9 @@ def test_rollout_sensordata_is_one_step_behind_its_state_so_the_engine_reads_the
     mujoco.mj_resetDataKeyframe(m, d, 0)
     state0 = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS))
     mujoco.mj_getState(m, d, state0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
-    state, sensordata = rollout.rollout(m, d, state0[None], np.full((1, 20, 1), 0.2))
+    controls = np.zeros((1, 20, m.nu))  # stern-plane command, disturbance moment
+    controls[:, :, 0] = 0.2
+    state, sensordata = rollout.rollout(m, d, state0[None], controls)
     pitch_rate = sensordata[0, :, 1]  # sensors: pitch, pitch_rate, stern_plane_angle
     qvel_pitch = state[0, :, 1 + m.nq]  # full-physics state: time, qpos, qvel, ...
     assert np.array_equal(pitch_rate[1:], qvel_pitch[:-1]) and not np.array_equal(pitch_rate, qvel_pitch)

@@ -73,6 +73,7 @@ def test_the_names_the_closed_loop_uses_exist(models):
             (mujoco.mjtObj.mjOBJ_JOINT, "pitch"),
             (mujoco.mjtObj.mjOBJ_JOINT, "stern_plane_hinge"),
             (mujoco.mjtObj.mjOBJ_ACTUATOR, "stern_plane"),
+            (mujoco.mjtObj.mjOBJ_ACTUATOR, "disturbance"),
             (mujoco.mjtObj.mjOBJ_SENSOR, "pitch"),
             (mujoco.mjtObj.mjOBJ_SENSOR, "pitch_rate"),
             (mujoco.mjtObj.mjOBJ_SENSOR, "stern_plane_angle"),
@@ -81,7 +82,9 @@ def test_the_names_the_closed_loop_uses_exist(models):
             (mujoco.mjtObj.mjOBJ_KEY, "trim"),
         ]:
             assert mujoco.mj_name2id(m, kind, name) >= 0, f"{label}: no {kind.name} '{name}'"
-        assert m.nu == 1 and m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        # the same controls in every model: the stern-plane command first, the disturbance moment second
+        assert m.nu == 2 and mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, 0) == "stern_plane"
+        assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
 
 
 def test_the_scene_includes_the_vehicle(models):
@@ -143,10 +146,13 @@ def test_mujoco_rollout_reproduces_the_python_step_loop():
         data = mujoco.MjData(model)
         initial = np.zeros(mujoco.mj_stateSize(model, full))
         mujoco.mj_getState(model, data, initial, full)
-        states, _ = rollout.rollout(model, mujoco.MjData(model), initial, commands.reshape(1, -1, 1))
+        # both controls: the stern-plane command and a disturbance moment (N m)
+        moment = 0.5 * np.sin(np.arange(commands.size) * model.opt.timestep * 3.0)
+        controls = np.column_stack([commands, moment])
+        states, _ = rollout.rollout(model, mujoco.MjData(model), initial, controls[None])
         looped = np.empty_like(states[0])
-        for i, u in enumerate(commands):
-            data.ctrl[0] = u
+        for i, u in enumerate(controls):
+            data.ctrl[:] = u
             mujoco.mj_step(model, data)
             mujoco.mj_getState(model, data, looped[i], full)
         assert np.array_equal(states[0], looped), mode

@@ -215,7 +215,7 @@ def test_metadata_records_in_a_fixed_order_with_versions(small_log):
         "auvmj.log", "auvmj.versions", "auvmj.calibration", "auvmj.model", "auvmj.run", "auvmj.metrics",
         "auvmj.status",
     ]
-    assert log.metadata["auvmj.log"]["format"] == "auvmj-runlog/1"
+    assert log.metadata["auvmj.log"]["format"] == "auvmj-runlog/2"
     assert log.metadata["auvmj.log"]["geometry.hinge_x"] == repr(GEOMETRY.hinge_x)
     versions = log.metadata["auvmj.versions"]
     assert versions["numpy"] == importlib_metadata.version("numpy")

@@ -1,7 +1,10 @@
 """``auvmj replay PATH``: read a run log back, recompute its metrics from the logged signal, compare.
 
-The metrics are recomputed with :func:`auvmj.linear.metrics.signal_metrics` from the logged time and
-``theta``; the step comes from the ``auvmj.run`` metadata record, which the writer's caller must
+The step metrics are recomputed with :func:`auvmj.linear.metrics.signal_metrics` from the logged time and
+``theta`` (for a step reference), and, from version 2 logs, the tracking and actuator figures with
+:func:`~auvmj.linear.metrics.tracking_metrics` from ``theta``, ``theta_ref`` and ``delta`` (the log has
+one sample per control step, so in realistic mode these differ from the stored physics-rate figures
+by what sampling does); the step comes from the ``auvmj.run`` metadata record, which the writer's caller must
 fill: ``amplitude_rad`` and ``step_time_s`` (required), ``metrics_u`` (the state field used as the
 actuator signal, default ``delta_cmd``) and ``settling_band`` (default the metrics module's 2 %).
 """
@@ -47,24 +50,32 @@ def _run_number(log, key: str, default: float | None = None) -> float:
 def recompute_metrics(log) -> dict[str, object]:
     """The step metrics of a :class:`~auvmj.runlog_read.RunLog`, recomputed from its signals."""
     from auvmj.errors import InputError, LogFormatError
-    from auvmj.linear.metrics import SETTLING_BAND, signal_metrics
+    from auvmj.linear.metrics import SETTLING_BAND, signal_metrics, tracking_metrics
     from auvmj.runlog import STATE_FIELDS
 
-    amplitude = _run_number(log, "amplitude_rad")
-    t_step = _run_number(log, "step_time_s")
-    band = _run_number(log, "settling_band", SETTLING_BAND)
-    u_name = log.metadata.get(RUN_RECORD, {}).get("metrics_u", "delta_cmd")
-    if u_name not in STATE_FIELDS:
-        raise LogFormatError(
-            f"run log {str(log.path)!r}: {RUN_RECORD}.metrics_u = {u_name!r} is not one of {', '.join(STATE_FIELDS)}"
-        )
+    run = log.metadata.get(RUN_RECORD, {})
+    out: dict[str, object] = {}
     try:
-        metrics = signal_metrics(
-            log.time_s, log.theta, amplitude=amplitude, u=log.signal(u_name), t_step=t_step, band=band
-        )
+        if run.get("reference_kind", "step") == "step":  # version 1 logs: always a step
+            amplitude = _run_number(log, "amplitude_rad")
+            t_step = _run_number(log, "step_time_s")
+            band = _run_number(log, "settling_band", SETTLING_BAND)
+            u_name = run.get("metrics_u", "delta_cmd")
+            if u_name not in STATE_FIELDS:
+                raise LogFormatError(f"run log {str(log.path)!r}: {RUN_RECORD}.metrics_u = {u_name!r} is not one "
+                                     f"of {', '.join(STATE_FIELDS)}")
+            out.update(signal_metrics(log.time_s, log.theta, amplitude=amplitude, u=log.signal(u_name), t_step=t_step,
+                                      band=band).to_dict())
+        if "transient_s" in run:  # version 2: the tracking and actuator figures
+            transient = _run_number(log, "transient_s")
+            if log.steps and log.time_s[-1] > transient:
+                rate = None if run.get("rate_limit_rad_s", "none") == "none" else _run_number(log, "rate_limit_rad_s")
+                out.update(tracking_metrics(log.time_s, log.theta, log.theta_ref, log.delta, transient_s=transient,
+                                            limit_rad=_run_number(log, "deflection_limit_rad"),
+                                            rate_limit_rad_s=rate).to_dict())
     except InputError as exc:
         raise InputError(f"cannot recompute the metrics of {str(log.path)!r} ({log.status} run): {exc}") from None
-    return metrics.to_dict()
+    return out
 
 
 def _finite_or_none(value: object) -> object:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import math
 
 from auvmj.commands._common import (
     EPISODE_FLAGS,
@@ -16,19 +18,35 @@ from auvmj.commands._common import (
 from auvmj.errors import InputError
 
 NAME = "run"
-HELP = "run one controller in the physical loop (dm_control + MuJoCo) and print its step metrics"
+HELP = "run one controller in the physical loop (dm_control + MuJoCo) under a scenario and print its metrics"
 
 
 def register(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--controller", required=True, metavar="ID", help="pd_i, i_pd, i_1st, i_2nd or pd")
-    parser.add_argument("--amplitude-deg", type=float, default=1.0, metavar="A", help="pitch step (deg, default 1)")
-    parser.add_argument("--duration", type=float, default=15.0, metavar="S", help="episode length (s, default 15)")
-    parser.add_argument("--step-time", type=float, default=0.0, metavar="S", help="time of the step (s, default 0)")
-    parser.add_argument("--mode", choices=("ideal", "realistic"), default="ideal", help="servo model (default ideal)")
+    parser.add_argument(
+        "--scenario", default=None, metavar="FILE",
+        help="a scenario TOML file (reference, plant, servo, disturbance, sensors, initial state; see "
+             "auvmj.scenario); the flags below override its keys",
+    )
+    parser.add_argument(
+        "--scenario-from", default=None, metavar="LOG",
+        help="run the scenario stored in a run log (.mcap) again; with the same flags, the same log",
+    )
+    parser.add_argument("--controller", default=None, metavar="ID",
+                        help="pd_i, i_pd, i_1st, i_2nd or pd (replaces the scenario's [controller] table); "
+                             "all: the five under the same scenario on the batched engine, one row each")
+    parser.add_argument("--amplitude-deg", type=float, default=None, metavar="A",
+                        help="pitch step (deg, default 1; a step reference only)")
+    parser.add_argument("--duration", type=float, default=None, metavar="S", help="episode length (s, default 15)")
+    parser.add_argument("--step-time", type=float, default=None, metavar="S",
+                        help="time of the step (s, default 0; a step reference only)")
+    parser.add_argument("--mode", choices=("ideal", "realistic"), default=None, help="servo model (default ideal)")
     parser.add_argument(
         "--control-rate", type=float, default=None, metavar="HZ",
         help="controller rate (default: the physics rate in ideal mode, 100 Hz in realistic mode)",
     )
+    parser.add_argument("--seed", type=int, default=None, metavar="N", help="seed of every random element (default 0)")
+    parser.add_argument("--transient", type=float, default=None, metavar="S",
+                        help="tracking and actuator metrics after this time (s, default 2)")
     parser.add_argument("--no-anti-windup", action="store_true", help="let the integrators wind up")
     parser.add_argument(
         "--allow-unstable", action="store_true",
@@ -40,32 +58,122 @@ def register(parser: argparse.ArgumentParser) -> None:
     add_json_argument(parser)
 
 
-def run(args: argparse.Namespace) -> int:
-    from auvmj.calibration import build_model
-    from auvmj.runlog import check_log_path
-    from auvmj.sim.episode import EpisodeConfig, check_episode, run_episode
-    from controllers import make
+def scenario_from_arguments(args: argparse.Namespace):
+    """The scenario of ``--scenario FILE`` (or the defaults) with the flags applied onto it."""
+    from auvmj import scenario as scenarios
 
-    amplitude = step_from_degrees("--amplitude-deg", args.amplitude_deg)
-    if args.log is not None:  # before any work
-        check_log_path(args.log, overwrite=args.overwrite, flag="--log")
-    sets = parse_sets(args.set)
-    unknown = set(sets) - {args.controller}
-    if unknown:
-        raise InputError(f"--set names {sorted(unknown)[0]!r} but the run is of {args.controller!r}")
-    controller = make(args.controller, **sets.get(args.controller, {}))
-    config = EpisodeConfig(
-        controller,
-        amplitude,
-        duration_s=args.duration,
+    if args.scenario is not None and args.scenario_from is not None:
+        raise InputError("give --scenario FILE or --scenario-from LOG, not both")
+    if args.scenario_from is not None:
+        base = scenario_of_log(args.scenario_from)
+    elif args.scenario is not None:
+        base = scenarios.load(args.scenario)
+    else:
+        base = scenarios.DEFAULT_SCENARIO
+    resolved = scenarios.with_overrides(
+        base,
+        controller=args.controller,
+        sets=parse_sets(args.set) or None,
+        anti_windup=False if args.no_anti_windup else None,
+        amplitude_deg=args.amplitude_deg,
         step_time_s=args.step_time,
+        duration_s=args.duration,
         mode=args.mode,
         control_rate_hz=args.control_rate,
-        anti_windup=not args.no_anti_windup,
-        allow_unstable=args.allow_unstable,
+        seed=args.seed,
+        transient_s=args.transient,
     )
-    model = build_model(mode=args.mode)
+    if resolved.controller.id is None:
+        raise InputError("no controller: give --controller ID (pd_i, i_pd, i_1st, i_2nd or pd) or [controller] id "
+                         "in the scenario")
+    return resolved
+
+
+def scenario_of_log(path: str):
+    """The resolved scenario a run log holds (``auvmj.scenario`` metadata, ``toml``)."""
+    from auvmj import scenario as scenarios
+    from auvmj.errors import LogFormatError
+    from auvmj.runlog_read import read_run_log
+
+    log = read_run_log(path)
+    text = log.metadata.get("auvmj.scenario", {}).get("toml")
+    if text is None:
+        raise LogFormatError(f"run log {path!r} holds no scenario (written by {log.format} or not by auvmj run): "
+                             "nothing to run again")
+    return scenarios.loads(text, source=f"the scenario in run log {path!r}")
+
+
+STEP_ROWS = (
+    ("overshoot", "overshoot_pct", "%"),
+    ("settling time (2 %)", "settling_time_s", "s"),
+    ("steady-state error", "steady_state_error", "of the step"),
+    ("rise time (10-90 %)", "rise_time_s", "s"),
+    ("peak time", "peak_time_s", "s"),
+    ("ITAE", "itae", "rad s^2"),
+    ("IAE", "iae", "rad s"),
+    ("ISE", "ise", "rad^2 s"),
+    ("peak stern-plane command", "peak_deflection", "rad"),
+)
+TRACKING_ROWS = (
+    ("RMS tracking error", "rms_error_deg", "deg"),
+    ("largest |error|", "max_abs_error_deg", "deg"),
+    ("stern-plane travel", "plane_travel_deg", "deg"),
+    ("RMS deflection", "rms_deflection_deg", "deg"),
+    ("time at deflection limit", "fraction_at_limit", "of the window"),
+    ("time at rate limit", "fraction_at_rate_limit", "of the window"),
+)
+
+
+def describe_scenario(s) -> str:
+    """One line naming what the scenario changes from a plain step from trim."""
+    from auvmj.scenario import DEFAULT_SCENARIO
+
+    ref = s.reference
+    parts = [f"{ref.amplitude_deg:g} deg step" + (f" at {ref.time_s:g} s" if ref.time_s else "")
+             if ref.is_step else f"{ref.kind} reference"]
+    for name in ("plant", "servo", "disturbance", "sensors", "initial"):
+        value = getattr(s, name)
+        default = getattr(DEFAULT_SCENARIO, name)
+        changed = [f"{f}={getattr(value, f)!r}" for f in value.__dataclass_fields__ if getattr(value, f) != getattr(default, f)]
+        if changed:
+            parts.append(f"[{name}] " + " ".join(changed))
+    return "; ".join(parts)
+
+
+def _check_flags(args: argparse.Namespace) -> None:
+    if args.amplitude_deg is not None:
+        step_from_degrees("--amplitude-deg", args.amplitude_deg)
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise InputError(f"--duration must be a positive number of seconds, got {args.duration}")
+    for flag, value in (("--step-time", args.step_time), ("--control-rate", args.control_rate),
+                        ("--transient", args.transient)):
+        if value is not None and not math.isfinite(value):
+            raise InputError(f"{flag} must be finite, got {value}")
+    if args.log is not None:
+        from auvmj.runlog import check_log_path
+
+        check_log_path(args.log, overwrite=args.overwrite, flag="--log")  # before any work
+
+
+def episode_of(scenario, args: argparse.Namespace):
+    """The scenario's EpisodeConfig and model, checked as every run is (flags named in the messages)."""
+    from auvmj.sim.episode import check_episode
+
+    config = dataclasses.replace(scenario.episode_config(), allow_unstable=args.allow_unstable)
+    model = scenario.build_model()
     check_episode(config, model, names=EPISODE_FLAGS)
+    return config, model
+
+
+def run(args: argparse.Namespace) -> int:
+    from auvmj.sim.episode import run_episode
+
+    _check_flags(args)
+    if args.controller == "all":
+        return run_all(args)
+    scenario = scenario_from_arguments(args)
+    config, model = episode_of(scenario, args)
+    controller = config.controller
     episode = run_episode(config, model=model, log_path=args.log, overwrite=args.overwrite,
                           progress=progress_printer(NAME, quiet=args.json))
     m = episode.metrics
@@ -73,34 +181,89 @@ def run(args: argparse.Namespace) -> int:
         print_json({
             "controller": controller.id,
             "params": controller.realisable().params(),
-            "mode": args.mode,
-            "amplitude_rad": config.amplitude_rad,
+            "mode": scenario.mode,
+            "amplitude_rad": config.amplitude_rad if scenario.reference.is_step else None,
             "control_rate_hz": episode.control_rate_hz,
             "physics_timestep_s": episode.physics_timestep_s,
             "saturated": episode.saturated,
             "log": None if episode.log_path is None else str(episode.log_path),
-            "metrics": m.to_dict(),
+            "metrics": episode.metrics_dict(),
+            "scenario": scenario.to_dict(),
         })
         return 0
-    print(f"{controller.describe()}, {args.mode} mode, {args.amplitude_deg:g} deg step, "
+    print(f"{controller.describe()}, {scenario.mode} mode, {describe_scenario(scenario)}, "
           f"controller at {episode.control_rate_hz:g} Hz, physics dt {episode.physics_timestep_s:g} s")
-    rows = (
-        ("overshoot", m.overshoot_pct, "%"),
-        ("settling time (2 %)", m.settling_time_s, "s"),
-        ("steady-state error", m.steady_state_error, "of the step"),
-        ("rise time (10-90 %)", m.rise_time_s, "s"),
-        ("peak time", m.peak_time_s, "s"),
-        ("ITAE", m.itae, "rad s^2"),
-        ("IAE", m.iae, "rad s"),
-        ("ISE", m.ise, "rad^2 s"),
-        ("peak stern-plane command", m.peak_deflection, "rad"),
-    )
-    for name, value, unit in rows:
-        shown = m.describe_settling() if name.startswith("settling") and not m.settled else (
-            "n/a" if value is None else f"{value:.6g} {unit}")
+    values = episode.metrics_dict()
+    rows = (STEP_ROWS if m is not None else ()) + (TRACKING_ROWS if episode.tracking is not None else ())
+    for name, key, unit in rows:
+        value = values[key]
+        if key == "settling_time_s" and not m.settled:
+            shown = m.describe_settling()
+        elif value is None:
+            shown = "n/a"
+        else:
+            shown = f"{value:.6g} {unit}"
         print(f"  {name:<26}{shown}")
+    if episode.tracking is not None:
+        print(f"  (tracking and actuator figures over t >= {episode.tracking.transient_s:g} s)")
     if episode.saturated:
         print("  the stern-plane command saturated during the run")
     if episode.log_path is not None:
         print(f"log: {episode.log_path}")
+    return 0
+
+
+ALL_COLUMNS = (
+    ("overshoot_pct", "overshoot %", ".3g"),
+    ("settling_time_s", "settling s", ".4g"),
+    ("rms_error_deg", "RMS err deg", ".3g"),
+    ("max_abs_error_deg", "max err deg", ".3g"),
+    ("plane_travel_deg", "travel deg", ".4g"),
+    ("rms_deflection_deg", "RMS defl deg", ".3g"),
+    ("fraction_at_limit", "at limit", ".3f"),
+    ("fraction_at_rate_limit", "at rate lim", ".3f"),
+)
+
+
+def run_all(args: argparse.Namespace) -> int:
+    """The five controllers under one scenario, as one batch of five episodes (auvmj.sim.batch)."""
+    from auvmj.sim.batch import run_batch
+    from controllers import CONTROLLER_IDS
+
+    if args.log is not None:
+        raise InputError("--log writes one run's log: give one --controller ID with it, not all")
+    if args.set:
+        raise InputError("--set overrides one controller's gains: give one --controller ID with it, not all")
+    scenarios = []
+    for cid in CONTROLLER_IDS:
+        args.controller = cid
+        scenarios.append(scenario_from_arguments(args))
+    args.controller = "all"
+    episodes = [episode_of(s, args) for s in scenarios]
+    result = run_batch([config for config, _ in episodes], models=[model for _, model in episodes])
+    result.raise_for_errors()
+    rows = [{"controller": s.controller.id, "saturated": ep.saturated, "metrics": ep.metrics_dict()}
+            for s, ep in zip(scenarios, result.episodes)]
+    if args.json:
+        scenario = scenarios[0].to_dict()
+        del scenario["controller"]
+        print_json({"scenario": scenario, "rows": rows})
+        return 0
+    print(f"{scenarios[0].mode} mode, {describe_scenario(scenarios[0])}; the five controllers with the paper's gains, "
+          f"batched engine")
+    columns = [c for c in ALL_COLUMNS if any(c[0] in r["metrics"] for r in rows)]
+    print(f"  {'controller':<10}" + "".join(f"{title:>13}" for _, title, _ in columns))
+    for r in rows:
+        m = r["metrics"]
+        cells = []
+        for key, _, spec in columns:
+            value = m.get(key)
+            if key == "settling_time_s" and key in m and not m.get("settled"):
+                cells.append("not settled")
+            else:
+                cells.append("-" if value is None else format(value, spec))
+        print(f"  {r['controller']:<10}" + "".join(f"{c:>13}" for c in cells) + ("  saturated" if r["saturated"] else ""))
+    window = next((r["metrics"]["transient_s"] for r in rows if "transient_s" in r["metrics"]), None)
+    if window is not None:
+        print(f"  (error, travel, deflection and time at the limits over t >= {window:g} s)")
     return 0

@@ -287,3 +287,74 @@ def format_poles(poles) -> str:
         else:
             parts.append(f"{p.real:.4g}{p.imag:+.4g}j")
     return "[" + ", ".join(parts) + "]"
+
+
+# --- Tracking and actuator figures for any reference ---------------------------------------------
+
+# The actual plane counts as at its deflection limit within 1 % of the limit (the realistic servo's
+# end stop is soft and the tendon coupling leans the plane by ~0.005 rad per rad of pitch), and as at
+# its rate limit within 2 % of the rate (the servo's lag lets it approach the slew rate from below).
+AT_LIMIT_TOLERANCE = 0.01
+AT_RATE_LIMIT_TOLERANCE = 0.02
+
+
+@dataclass(frozen=True)
+class TrackingMetrics:
+    """What a vehicle engineer reads off a run, over the window t >= ``transient_s`` (angles in deg)."""
+
+    rms_error_deg: float  # RMS of theta_ref - theta
+    max_abs_error_deg: float  # largest |theta_ref - theta|
+    plane_travel_deg: float  # sum of |change| of the actual stern-plane angle
+    rms_deflection_deg: float  # RMS of the actual stern-plane angle
+    fraction_at_limit: float  # of the samples, |delta| within AT_LIMIT_TOLERANCE of the deflection limit
+    fraction_at_rate_limit: float | None  # of the intervals, |d delta/dt| at the rate limit; None: no rate limit
+    transient_s: float
+    window_s: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def tracking_metrics(
+    t,
+    theta,
+    theta_ref,
+    delta,
+    *,
+    transient_s: float,
+    limit_rad: float,
+    rate_limit_rad_s: float | None = None,
+) -> TrackingMetrics:
+    """Tracking and actuator figures of a sampled run (rad, rad/s, s in; deg out), after ``transient_s``.
+
+    Averages are over samples (the signals are on a uniform grid: the physics timestep); the rate of
+    the plane is the difference of consecutive samples over their time step.
+    """
+    t = _as_signal("t", t)
+    n = t.size
+    theta, theta_ref, delta = (_as_signal(name, v, n) for name, v in
+                               (("theta", theta), ("theta_ref", theta_ref), ("delta", delta)))
+    if not (math.isfinite(transient_s) and transient_s >= 0.0):
+        raise InputError(f"transient_s must be a finite number of seconds >= 0, got {transient_s!r}")
+    if not (math.isfinite(limit_rad) and limit_rad > 0.0):
+        raise InputError(f"limit_rad must be a positive angle, got {limit_rad!r}")
+    keep = np.flatnonzero(t >= transient_s - 1e-12)
+    if keep.size < 2:
+        raise InputError(f"fewer than 2 samples after transient_s = {transient_s} s (the run ends at {t[-1]} s)")
+    t, theta, theta_ref, delta = t[keep], theta[keep], theta_ref[keep], delta[keep]
+    err = theta_ref - theta
+    step = np.diff(delta)
+    at_rate = None
+    if rate_limit_rad_s is not None:
+        rate = np.abs(step) / np.diff(t)
+        at_rate = float(np.mean(rate >= (1.0 - AT_RATE_LIMIT_TOLERANCE) * rate_limit_rad_s))
+    return TrackingMetrics(
+        rms_error_deg=math.degrees(float(np.sqrt(np.mean(err * err)))),
+        max_abs_error_deg=math.degrees(float(np.max(np.abs(err)))),
+        plane_travel_deg=math.degrees(float(np.sum(np.abs(step)))),
+        rms_deflection_deg=math.degrees(float(np.sqrt(np.mean(delta * delta)))),
+        fraction_at_limit=float(np.mean(np.abs(delta) >= (1.0 - AT_LIMIT_TOLERANCE) * limit_rad)),
+        fraction_at_rate_limit=at_rate,
+        transient_s=float(transient_s),
+        window_s=float(t[-1] - t[0]),
+    )

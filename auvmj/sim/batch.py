@@ -68,9 +68,16 @@ from mujoco import rollout as mj_rollout
 from auvmj.errors import AuvmjError, InputError, PhysicsError
 from auvmj.linear.metrics import signal_metrics
 from auvmj.sim.environment import check_mode, default_control_rate_hz
-from auvmj.sim.episode import Episode, EpisodeConfig, _model_for, check_episode
-from auvmj.sim.physics import ACTUATOR, DIVERGED_PITCH_RATE, HINGE_JOINT, PITCH_JOINT, RECORD_FIELDS
-from auvmj.sim.task import reset_to_trim
+from auvmj.sim.episode import Episode, EpisodeConfig, _conditions, _model_for, check_episode, episode_tracking
+from auvmj.sim.physics import (
+    ACTUATOR,
+    DISTURBANCE_ACTUATOR,
+    DIVERGED_PITCH_RATE,
+    HINGE_JOINT,
+    PITCH_JOINT,
+    RECORD_FIELDS,
+)
+from auvmj.sim.task import PitchStep, reset_to_trim
 from controllers.bank import DiscreteControllerBank
 from controllers.discrete import DiscreteController
 
@@ -136,6 +143,7 @@ class _Prepared:
     substeps: int
     control_steps: int
     controller: DiscreteController
+    task: PitchStep | None = None  # a scenario's conditions (reference, sensors, disturbance, initial)
 
     def group_key(self) -> tuple:
         m = self.mj_model
@@ -169,16 +177,19 @@ def _prepare(configs: Sequence[EpisodeConfig], models) -> list[_Prepared]:
     elif len(models) != len(configs):
         raise InputError(f"{len(configs)} episodes but {len(models)} models: give one model per episode, "
                          "or one for all")
-    default_models: dict[str, object] = {}
+    default_models: dict[object, object] = {}
     compiled: dict[int, mujoco.MjModel] = {}
     discretised: dict[tuple, DiscreteController] = {}
     out = []
     for i, (config, model) in enumerate(zip(configs, models)):
         _check_config(i, config)
         if model is None:
-            if config.mode not in default_models:
-                default_models[config.mode] = _model_for(config.mode)
-            model = default_models[config.mode]
+            s = config.scenario
+            # a scenario's [plant] and [servo]; one model per distinct one
+            key = config.mode if s is None else (config.mode, s.plant, s.servo)
+            if key not in default_models:
+                default_models[key] = _model_for(config.mode) if s is None else s.build_model()
+            model = default_models[key]
         elif model.mode != config.mode:
             raise InputError(f"episode {i} is in {config.mode} mode but its model was built for {model.mode} mode")
         if id(model) not in compiled:
@@ -198,7 +209,11 @@ def _prepare(configs: Sequence[EpisodeConfig], models) -> list[_Prepared]:
             discretised[key] = DiscreteController(config.controller, n * dt, limit=model.deflection_limit_rad,
                                                   anti_windup=config.anti_windup)
         dc = discretised[key]
-        out.append(_Prepared(i, config, model, m, dt, rate, n, control_steps, dc))
+        task = None
+        if config.scenario is not None:
+            task = PitchStep(config.amplitude_rad, step_time_s=config.step_time_s, duration_s=config.duration_s,
+                             control_period_s=n * dt, **_conditions(config, model))
+        out.append(_Prepared(i, config, model, m, dt, rate, n, control_steps, dc, task))
     return out
 
 
@@ -210,19 +225,25 @@ class _RolloutPhysics:
     when episodes leave the batch (:meth:`select`). No sensordata is asked for (the observations
     come from the state), so rollout copies none."""
 
-    def __init__(self, pool: mj_rollout.Rollout, models: list[mujoco.MjModel], threads: int, substeps: int):
+    def __init__(self, pool: mj_rollout.Rollout, models: list[mujoco.MjModel], threads: int, substeps: int,
+                 initial: list | None = None):
         m = models[0]
         self.pool, self.threads, self.substeps = pool, max(1, threads), substeps
         self.datas = [mujoco.MjData(m) for _ in range(self.threads)]
         self.nstate = mujoco.mj_stateSize(m, FULL_PHYSICS)
         self.initial = np.empty((len(models), self.nstate))
         data, trim = mujoco.MjData(m), {}
+        idx = _state_index(m)
         for e, me in enumerate(models):  # the loop's reset, once per distinct model
             if id(me) not in trim:
                 reset_to_trim(me, data)
                 trim[id(me)] = np.empty(self.nstate)
                 mujoco.mj_getState(me, data, trim[id(me)], FULL_PHYSICS)
             self.initial[e] = trim[id(me)]
+            init = None if initial is None else initial[e]
+            if init is not None and (init.pitch_deg or init.rate_deg_s):  # a scenario's [initial], as the task
+                self.initial[e, idx["theta"]] = math.radians(init.pitch_deg)
+                self.initial[e, idx["q"]] = math.radians(init.rate_deg_s)
         self._allocate(models, self.initial.copy())
 
     def _allocate(self, models: list[mujoco.MjModel], state0: np.ndarray) -> None:
@@ -268,17 +289,68 @@ def _describe(state: np.ndarray, idx: dict[str, int], u: float) -> str:
             f"delta = {state[idx['delta']]:.6g} rad, delta_cmd = {u:.6g} rad")
 
 
+class _Conditions:
+    """The scenario conditions of a sub-batch, one column per episode (time-major, as the recording):
+    the reference on the control grid, the sensor model (the task's, vectorised: the same operations
+    in the same order, so the same bits) and the disturbance moment per physics step."""
+
+    def __init__(self, eps: list[_Prepared], k_max: int, n: int) -> None:
+        n_ep = len(eps)
+        self.reference = np.zeros((k_max + 1, n_ep))
+        self.noise_theta, self.noise_q = np.zeros((k_max + 1, n_ep)), np.zeros((k_max + 1, n_ep))
+        self.truth_theta, self.truth_q = np.zeros((k_max + 1, n_ep)), np.zeros((k_max + 1, n_ep))
+        self.bias_theta, self.bias_q, self.quantum = np.zeros(n_ep), np.zeros(n_ep), np.zeros(n_ep)
+        self.delay = np.zeros(n_ep, dtype=int)
+        self.perfect = np.ones(n_ep, dtype=bool)
+        self.moments = None
+        for e, ep in enumerate(eps):
+            c = ep.config
+            task = ep.task or PitchStep(c.amplitude_rad, step_time_s=c.step_time_s, duration_s=c.duration_s,
+                                        control_period_s=n * ep.timestep)
+            ref = task.reference_values[: k_max + 1]
+            self.reference[: ref.size, e], self.reference[ref.size :, e] = ref, ref[-1]
+            sm = task.sensors
+            if not sm.perfect:
+                self.perfect[e] = False
+                size = min(sm.pitch_noise.size, k_max + 1)
+                self.noise_theta[:size, e], self.noise_q[:size, e] = sm.pitch_noise[:size], sm.rate_noise[:size]
+                self.bias_theta[e], self.bias_q[e] = sm.pitch_bias, sm.rate_bias
+                self.quantum[e], self.delay[e] = sm.quantum, sm.delay
+            if task.disturbance is not None:
+                if self.moments is None:
+                    self.moments = np.zeros((k_max * n, n_ep))
+                size = min(task.disturbance.size, k_max * n)
+                self.moments[:size, e] = task.disturbance[:size]
+
+    def measure(self, k: int, pos: np.ndarray, theta: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """What the controllers of the live episodes ``pos`` see at control step k (SensorModel.measure)."""
+        self.truth_theta[k, pos], self.truth_q[k, pos] = theta, q
+        j = np.maximum(k - self.delay[pos], 0)
+        theta_m = self.truth_theta[j, pos] + self.bias_theta[pos] + self.noise_theta[k, pos]
+        quantum = self.quantum[pos]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            theta_m = np.where(quantum > 0.0, quantum * np.floor(theta_m / quantum + 0.5), theta_m)
+        q_m = self.truth_q[j, pos] + self.bias_q[pos] + self.noise_q[k, pos]
+        perfect = self.perfect[pos]
+        return np.where(perfect, theta, theta_m), np.where(perfect, q, q_m)
+
+
 def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, ...], keep_signals: bool,
                    exogenous: Exogenous | None, tick: Callable[[int], None]) -> tuple[dict, dict]:
     """Run episodes of one group together; return ({index: Episode}, {index: PhysicsError}).
 
     Episodes that end (their duration) or diverge leave the batch at once, so the rest step alone."""
     n_ep, n, dt = len(eps), eps[0].substeps, eps[0].timestep
-    physics = _RolloutPhysics(pool, [e.mj_model for e in eps], threads, n)
+    physics = _RolloutPhysics(pool, [e.mj_model for e in eps], threads, n,
+                              initial=[e.task.initial if e.task is not None else None for e in eps])
     idx = _state_index(eps[0].mj_model)
     act = mujoco.mj_name2id(eps[0].mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, ACTUATOR)
     lengths = np.array([e.control_steps for e in eps])
     k_max = int(lengths.max())
+    # Episodes of scenarios take their reference, measurements and disturbance from _Conditions; a
+    # sub-batch without one keeps the plain step and the state itself as observations.
+    conditions = _Conditions(eps, k_max, n) if any(e.task is not None for e in eps) else None
+    dist = mujoco.mj_name2id(eps[0].mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, DISTURBANCE_ACTUATOR)
     # The time every episode's state must show: MuJoCo adds the timestep to data.time at each step.
     times = np.add.accumulate(np.concatenate([[0.0], np.full(k_max * n, dt)]))
     bank = DiscreteControllerBank([e.controller for e in eps])
@@ -300,12 +372,18 @@ def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, 
     i_theta, i_q = idx["theta"], idx["q"]
     for k in range(k_max):
         state0 = physics.state0
-        t = times[k * n]
-        reference = np.where(t >= switch_at, amplitude, 0.0)
-        u = bank.step(reference, state0[:, i_theta], state0[:, i_q])
+        if conditions is None:
+            t = times[k * n]
+            reference = np.where(t >= switch_at, amplitude, 0.0)
+            u = bank.step(reference, state0[:, i_theta], state0[:, i_q])
+        else:
+            theta_m, q_m = conditions.measure(k, positions, state0[:, i_theta], state0[:, i_q])
+            u = bank.step(conditions.reference[k, positions], theta_m, q_m)
         saturated[live] |= bank.saturated
         commands[k, live] = u
         physics.control[:, :, act] = u[:, None]
+        if conditions is not None and conditions.moments is not None:
+            physics.control[:, :, dist] = conditions.moments[k * n : (k + 1) * n, positions].T
         if exogenous is not None:
             exogenous(indices, k, physics.control)
         physics.step()
@@ -345,11 +423,28 @@ def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, 
             elif name in signals:
                 sig[name] = signals[name][: steps + 1, e].copy()
         c = ep.config
+        task = ep.task
+        step = task is None or task.reference_spec.is_step
         metrics = signal_metrics(sig["t"], sig["theta"], amplitude=c.amplitude_rad, u=sig["delta_cmd"],
-                                 t_step=c.step_time_s)
+                                 t_step=c.step_time_s) if step else None
+        observed = tracking = None
+        if task is not None:
+            sig["theta_ref"] = task.reference_at(sig["t"])
+            moments = conditions.moments
+            sig["disturbance"] = (np.zeros(steps + 1) if moments is None
+                                  else np.append(moments[:steps, e], moments[steps - 1, e]))
+            if "q" in sig:
+                truth = {"theta": sig["theta"][::n].copy(), "q": sig["q"][::n].copy()}
+                theta_m, q_m = task.sensors.measure_all(truth["theta"], truth["q"])
+                observed = {"t": np.arange(truth["theta"].size) * (n * dt), **truth, "theta_measured": theta_m,
+                            "q_measured": q_m}
+        elif "delta" in sig:
+            sig["theta_ref"] = np.where(sig["t"] >= c.step_time_s - REFERENCE_EPS, c.amplitude_rad, 0.0)
+        if "delta" in sig and "theta_ref" in sig:
+            tracking = episode_tracking(c, ep.model, sig)
         episodes[ep.index] = Episode(config=c, control_rate_hz=ep.rate, physics_timestep_s=dt,
                                      signals=sig if keep_signals else {}, metrics=metrics,
-                                     saturated=bool(saturated[e]))
+                                     saturated=bool(saturated[e]), tracking=tracking, observed=observed)
     return episodes, errors
 
 

@@ -123,17 +123,21 @@ def make_environment(
     step_time_s: float = 0.0,
     control_rate_hz: float | None = None,
     mode: str = "ideal",
+    conditions: dict | None = None,
 ) -> dm_control_rl.Environment:
-    """A ``control.Environment`` of the pitch-step task on the model ``xml``.
+    """A ``control.Environment`` of the pitch task on the model ``xml``.
 
     The physics runs at the model's timestep; each environment step holds one stern-plane command
-    for 1/control_rate_hz (zero-order hold). The episode ends at ``duration_s``.
+    for 1/control_rate_hz (zero-order hold). The episode ends at ``duration_s``. ``conditions``: the
+    task's scenario keywords (``reference``, ``sensors``, ``seed``, ``initial``, ``disturbance``), see
+    :class:`~auvmj.sim.task.PitchStep`.
     """
     dt = float(mujoco.MjModel.from_xml_string(xml).opt.timestep)
     rate = default_control_rate_hz(mode, dt) if control_rate_hz is None else control_rate_hz
     timing = control_timing(duration_s, rate, dt)
     physics = make_physics(xml, record_substeps=timing.substeps)
-    task = PitchStep(amplitude_rad, step_time_s=step_time_s, duration_s=duration_s)
+    task = PitchStep(amplitude_rad, step_time_s=step_time_s, duration_s=duration_s,
+                     control_period_s=timing.substeps * dt, **(conditions or {}))
     # dm_control ends the episode once step_count >= time_limit / control_timestep, a float quotient
     # that can land an ulp above the whole number and add a step; half a period short ends it exactly.
     time_limit = (timing.control_steps - 0.5) * timing.substeps * dt

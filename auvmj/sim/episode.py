@@ -21,7 +21,15 @@ import mujoco
 import numpy as np
 
 from auvmj.errors import AuvmjWarning, InputError, UnstableDesignError
-from auvmj.linear.metrics import SETTLING_BAND, StepMetrics, check_step_amplitude, signal_metrics
+from auvmj.linear.metrics import (
+    SETTLING_BAND,
+    StepMetrics,
+    TrackingMetrics,
+    check_step_amplitude,
+    signal_metrics,
+    tracking_metrics,
+)
+from auvmj.scenario import DEFAULT_SCENARIO, Scenario
 from auvmj.runlog import LogGeometry, RunLogWriter, check_log_path
 from auvmj.linear.closed_loop import loop_stability
 from auvmj.sim.environment import Timing, check_mode, control_timing, default_control_rate_hz, make_environment, substeps
@@ -59,6 +67,16 @@ class EpisodeConfig:
     control_rate_hz: float | None = None  # None: physics rate in ideal mode, 100 Hz in realistic
     anti_windup: bool = True
     allow_unstable: bool = False  # run a controller whose linear loop is unstable (to watch it diverge)
+    # What else the run faces (auvmj.scenario.Scenario: reference, disturbance, sensors, initial
+    # state, seed, transient; plant and servo through the model it builds). None: a step from trim
+    # with perfect sensors, the paper's question. Scenario.episode_config() fills the fields above
+    # from it; for a reference other than a step, amplitude_rad is its largest |value| (the
+    # holdability check) and step_time_s is 0.
+    scenario: Scenario | None = None
+
+    @property
+    def transient_s(self) -> float:
+        return (self.scenario or DEFAULT_SCENARIO).transient_s
 
 
 @dataclass
@@ -66,10 +84,22 @@ class Episode:
     config: EpisodeConfig
     control_rate_hz: float
     physics_timestep_s: float
-    signals: dict[str, np.ndarray]  # per physics step: RECORD_FIELDS
-    metrics: StepMetrics
+    # per physics step: RECORD_FIELDS, plus theta_ref (rad) and disturbance (N m, held from t)
+    signals: dict[str, np.ndarray]
+    metrics: StepMetrics | None  # step metrics; None for a reference other than a step
     saturated: bool  # the command reached the stern-plane limit at some control step
+    tracking: TrackingMetrics | None = None  # tracking and actuator figures after the transient
+    # per control step: t, theta and q (true), theta_measured and q_measured (what the controller saw)
+    observed: dict[str, np.ndarray] | None = None
     log_path: Path | None = None
+
+    def metrics_dict(self) -> dict:
+        return metrics_dict(self.metrics, self.tracking)
+
+
+def metrics_dict(metrics: StepMetrics | None, tracking: TrackingMetrics | None) -> dict:
+    """The step metrics (if a step) and the tracking figures (if measured), as one flat mapping."""
+    return {**(metrics.to_dict() if metrics is not None else {}), **(tracking.to_dict() if tracking is not None else {})}
 
 
 def _model_for(mode: str, model=None):
@@ -146,7 +176,13 @@ def _run_metadata(config: EpisodeConfig, controller: Controller, rate: float, dt
             "physics_timestep_s": repr(float(dt)),
             "metrics_u": "delta_cmd",
             "settling_band": repr(SETTLING_BAND),
+            "reference_kind": config.scenario.reference.kind if config.scenario is not None else "step",
+            "transient_s": repr(float(config.transient_s)),
+            "deflection_limit_rad": repr(float(model.deflection_limit_rad)),
+            "rate_limit_rad_s": repr(float(model.vehicle.servo.rate_limit_rad_s)) if config.mode == "realistic"
+            else "none",
         },
+        **({"auvmj.scenario": {"toml": config.scenario.to_toml()}} if config.scenario is not None else {}),
         "auvmj.model": {
             "path": _model_path(model),
             "sha256": hashlib.sha256(xml).hexdigest(),
@@ -172,8 +208,9 @@ def check_episode(config: EpisodeConfig, model, *, names: Mapping[str, str] | No
     dt = float(model.timestep)
     rate = config.control_rate_hz or default_control_rate_hz(config.mode, dt)
     timing = control_timing(config.duration_s, rate, dt, max_physics_steps=MAX_PHYSICS_STEPS, names=names)
-    check_step(config.amplitude_rad, config.step_time_s, config.duration_s, names=names)
-    check_step_amplitude(config.amplitude_rad, names.get("amplitude_rad", "amplitude_rad"))  # the run's metrics
+    if config.scenario is None or config.scenario.reference.is_step:  # another reference: checked in the scenario
+        check_step(config.amplitude_rad, config.step_time_s, config.duration_s, names=names)
+        check_step_amplitude(config.amplitude_rad, names.get("amplitude_rad", "amplitude_rad"))  # the run's metrics
     stability = loop_stability(model.plant, config.controller)
     if not stability.stable:
         if not config.allow_unstable:
@@ -186,6 +223,42 @@ def check_episode(config: EpisodeConfig, model, *, names: Mapping[str, str] | No
     return timing
 
 
+def episode_tracking(config: EpisodeConfig, model, signals: dict[str, np.ndarray]) -> TrackingMetrics | None:
+    """The tracking and actuator figures of an episode's physics-rate signals (t, theta, theta_ref,
+    delta); None when the episode is no longer than the transient (no window to measure)."""
+    if config.duration_s <= config.transient_s:
+        return None
+    return tracking_metrics(
+        signals["t"], signals["theta"], signals["theta_ref"], signals["delta"],
+        transient_s=config.transient_s, limit_rad=model.deflection_limit_rad,
+        rate_limit_rad_s=model.vehicle.servo.rate_limit_rad_s if config.mode == "realistic" else None,
+    )
+
+
+def _conditions(config: EpisodeConfig, model) -> dict | None:
+    """The task's scenario keywords (reference, sensors, seed, initial state, disturbance sequence)."""
+    s = config.scenario
+    if s is None:
+        return None
+    dt = model.timestep
+    rate = config.control_rate_hz or default_control_rate_hz(config.mode, dt)
+    steps = control_timing(config.duration_s, rate, dt).physics_steps
+    moments = None
+    if s.disturbance.active:
+        from auvmj.sim.disturbance import moment_sequence
+
+        if s.disturbance.random_rms_Nm and s.disturbance.random_corner_hz >= 0.5 / dt:
+            raise InputError(f"disturbance.random_corner_hz = {s.disturbance.random_corner_hz!r} must be below the "
+                             f"physics step's Nyquist frequency, {0.5 / dt:g} Hz")
+        v = model.vehicle
+        # 0: the model card's Froude-Krylov estimate, m g BG of the hull actually simulated
+        per_slope = s.disturbance.waves_moment_per_slope_Nm or abs(model.params.restoring_nm_per_rad)
+        moments = moment_sequence(s.disturbance, s.seed, steps=steps, dt=dt, forward_speed_m_s=v.forward_speed_m_s,
+                                  gravity_m_s2=v.gravity_m_s2, moment_per_slope_Nm=per_slope)
+    return {"reference": None if s.reference.is_step else s.reference, "sensors": s.sensors, "seed": s.seed,
+            "initial": s.initial, "disturbance": moments}
+
+
 class EpisodeRunner:
     """Builds the environment and the sampled controller once; :meth:`run` runs an episode from trim.
 
@@ -195,9 +268,14 @@ class EpisodeRunner:
 
     def __init__(self, config: EpisodeConfig, *, model=None) -> None:
         check_mode(config.mode)
+        if config.scenario is not None and config.scenario.mode != config.mode:
+            raise InputError(f"EpisodeConfig.mode {config.mode!r} is not its scenario's mode {config.scenario.mode!r}")
         self.config = config
+        if model is None and config.scenario is not None:
+            model = config.scenario.build_model()  # its [plant] and [servo]
         self.model = _model_for(config.mode, model)
         self.timing = check_episode(config, self.model)
+        self.conditions = _conditions(config, self.model)
         self.env = make_environment(
             self.model.xml,
             amplitude_rad=config.amplitude_rad,
@@ -205,6 +283,7 @@ class EpisodeRunner:
             step_time_s=config.step_time_s,
             control_rate_hz=config.control_rate_hz,
             mode=config.mode,
+            conditions=self.conditions,
         )
         self.physics_timestep_s = self.env.physics.timestep()
         self.control_rate_hz = config.control_rate_hz or default_control_rate_hz(config.mode, self.physics_timestep_s)
@@ -240,6 +319,9 @@ class EpisodeRunner:
                 log_path, geometry=log_geometry(model.vehicle, physics.model.ptr), metadata=metadata,
                 overwrite=overwrite,
             )
+        task = env.task
+        n_obs = self.timing.control_steps + 1
+        observed = {name: np.zeros(n_obs) for name in ("t", "theta", "q", "theta_measured", "q_measured")}
         with log if log is not None else contextlib.nullcontext():
             saturated = False
             controller.reset()
@@ -252,16 +334,31 @@ class EpisodeRunner:
             k = 0
             total = self.timing.control_steps
             stride = max(1, PROGRESS_STEPS // self.substeps)
+
+            moments, n_sub = task.disturbance, self.substeps
+
+            def moment_at(k: int) -> float:
+                """The disturbance moment (N m) from control step k on (the last one at the end)."""
+                return 0.0 if moments is None else float(moments[min(k * n_sub, moments.size - 1)])
+
+            def observe(k: int, obs) -> tuple[float, float, float]:
+                """Record the truth beside what the controller sees; return (theta_m, q_m, ref)."""
+                theta_m, q_m = float(obs["pitch"][0]), float(obs["pitch_rate"][0])
+                observed["t"][k] = k * period
+                observed["theta"][k], observed["q"][k] = physics.pitch(), physics.pitch_rate()
+                observed["theta_measured"][k], observed["q_measured"][k] = theta_m, q_m
+                return theta_m, q_m, float(obs["pitch_reference"][0])
+
             try:
                 while not timestep.last():
                     obs = timestep.observation
-                    theta, q = float(obs["pitch"][0]), float(obs["pitch_rate"][0])
-                    ref = float(obs["pitch_reference"][0])
-                    u = controller.step(ref, theta, q)
+                    theta_m, q_m, ref = observe(k, obs)
+                    u = controller.step(ref, theta_m, q_m)
                     saturated |= controller.saturated
                     if log is not None:
-                        delta = float(obs["stern_plane_angle"][0])
-                        log.log_step(k * period, theta, ref, q, u, delta, ref - theta)
+                        theta = observed["theta"][k]
+                        log.log_step(k * period, theta, ref, observed["q"][k], u, float(obs["stern_plane_angle"][0]),
+                                     ref - theta, theta_m, q_m, moment_at(k))
                     action[0] = u
                     timestep = env.step(action)
                     k += 1
@@ -270,18 +367,28 @@ class EpisodeRunner:
             finally:
                 physics.recorder = None
             recorder.close(physics)
+            obs = timestep.observation
+            _, _, ref = observe(k, obs)
             if log is not None:  # the state at the end of the episode, under the last command held
-                obs = timestep.observation
-                theta, ref = float(obs["pitch"][0]), float(obs["pitch_reference"][0])
-                log.log_step(k * period, theta, ref, float(obs["pitch_rate"][0]), float(action[0]),
-                             float(obs["stern_plane_angle"][0]), ref - theta)
+                theta = observed["theta"][k]
+                log.log_step(k * period, theta, ref, observed["q"][k], float(action[0]),
+                             float(obs["stern_plane_angle"][0]), ref - theta, observed["theta_measured"][k],
+                             observed["q_measured"][k], moment_at(k))
             signals = recorder.view()
+            signals["theta_ref"] = task.reference_at(signals["t"])
+            moments = task.disturbance
+            held = signals["t"].size - 1
+            signals["disturbance"] = (np.zeros(held + 1) if moments is None
+                                      else np.append(moments[:held], moments[held - 1]))
+            metrics = None
+            if task.reference_spec.is_step:
+                metrics = signal_metrics(
+                    signals["t"], signals["theta"], amplitude=config.amplitude_rad, u=signals["delta_cmd"],
+                    t_step=config.step_time_s,
+                )
             del recorder  # its buffer (32 bytes per physics step) is not needed past this point
-            metrics = signal_metrics(
-                signals["t"], signals["theta"], amplitude=config.amplitude_rad, u=signals["delta_cmd"],
-                t_step=config.step_time_s,
-            )
-            written = log.finish(metrics.to_dict()) if log is not None else None
+            tracking = episode_tracking(config, model, signals)
+            written = log.finish(metrics_dict(metrics, tracking)) if log is not None else None
             if progress is not None:
                 progress(1.0)
         return Episode(
@@ -291,6 +398,8 @@ class EpisodeRunner:
             signals=signals,
             metrics=metrics,
             saturated=bool(saturated),
+            tracking=tracking,
+            observed={name: values[: k + 1] for name, values in observed.items()},
             log_path=written,
         )
 
@@ -321,7 +430,10 @@ def write_episode_log(episode: Episode, path: str | Path, *, model=None, overwri
             theta, ref = float(s["theta"][i]), task.reference(float(s["t"][i]))
             log.log_step(k * period, theta, ref, float(s["q"][i]), float(s["delta_cmd"][i]), float(s["delta"][i]),
                          ref - theta)
-        return log.finish(episode.metrics.to_dict())
+        tracking = episode.tracking
+        if tracking is None:
+            tracking = episode_tracking(config, model, {**s, "theta_ref": task.reference_at(s["t"])})
+        return log.finish(metrics_dict(episode.metrics, tracking))
 
 
 def run_episode(

@@ -22,6 +22,7 @@ from auvmj.errors import InputError, PhysicsError
 PITCH_JOINT = "pitch"
 HINGE_JOINT = "stern_plane_hinge"
 ACTUATOR = "stern_plane"
+DISTURBANCE_ACTUATOR = "disturbance"
 SENSORS = ("pitch", "pitch_rate", "stern_plane_angle")
 RECORD_FIELDS = ("t", "theta", "q", "delta", "delta_cmd")
 # A hull pitch rate beyond this (rad/s) is not a vehicle any more: the simulation has diverged.
@@ -142,6 +143,11 @@ class PitchPhysics(dm_mujoco.Physics):
         self._qvel_pitch = int(m.jnt_dofadr[joint(PITCH_JOINT)])
         self._qpos_hinge = int(m.jnt_qposadr[joint(HINGE_JOINT)])
         self._actuator = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, ACTUATOR)
+        self._disturbance_actuator = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, DISTURBANCE_ACTUATOR)
+        # The pitch moment (N m) fed to the `disturbance` motor, one value per physics step of the
+        # episode (None: none, the motor stays at 0); the task sets it and resets the index.
+        self.disturbance: np.ndarray | None = None
+        self.disturbance_step = 0
         self._sensor_adr = {
             name: int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, name)]) for name in SENSORS
         }
@@ -181,10 +187,22 @@ class PitchPhysics(dm_mujoco.Physics):
         # the state before the steps, for the message if MuJoCo resets it (formatted only then: a string
         # per step costs several mj_steps)
         t0, before = d.time, self._state()
-        mujoco.mj_step2(m, d)
-        if nstep > 1:
-            mujoco.mj_step(m, d, nstep - 1)
-        mujoco.mj_step1(m, d)
+        moments = self.disturbance
+        if moments is None:
+            mujoco.mj_step2(m, d)
+            if nstep > 1:
+                mujoco.mj_step(m, d, nstep - 1)
+            mujoco.mj_step1(m, d)
+        else:  # the moment changes every physics step: one step at a time, the same split step
+            first = self.disturbance_step
+            if first + nstep > moments.size:
+                raise PhysicsError(f"disturbance sequence of {moments.size} physics steps ends before step {first + nstep}")
+            ctrl, index = d.ctrl, self._disturbance_actuator
+            for moment in moments[first : first + nstep].tolist():
+                ctrl[index] = moment
+                mujoco.mj_step2(m, d)
+                mujoco.mj_step1(m, d)
+            self.disturbance_step = first + nstep
         if rec is not None:
             rec.record(d.history)
         q, theta = d.qvel[self._qvel_pitch], d.qpos[self._qpos_pitch]

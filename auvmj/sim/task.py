@@ -1,8 +1,13 @@
-"""A pitch-step task: hold trim, then follow a step of the pitch reference.
+"""The pitch task: start from trim (or a scenario's initial state), follow the pitch reference.
 
 Observations are what a vehicle's own sensors give: pitch (attitude sensor), pitch rate (gyro) and the
-stern-plane angle (servo feedback), plus the reference the autopilot is asked to follow. The reward
-is the negative absolute pitch error, for users who treat the rig as an RL environment.
+stern-plane angle (servo feedback), plus the reference the autopilot is asked to follow. With a
+scenario's ``[sensors]`` the pitch and pitch rate are the sensor model's measurements
+(:mod:`auvmj.sim.sensors`: noise, bias, quantisation, delay), never the physics itself; the truth stays
+in the physics. The reference is sampled on the control grid, t_k = k x control period. A scenario's
+disturbance moment sequence is handed to the physics (its ``disturbance`` motor) at every episode start.
+The reward is the negative absolute error between the reference and the true pitch, for users who
+treat the rig as an RL environment.
 """
 
 from __future__ import annotations
@@ -60,18 +65,88 @@ def check_step(
 
 
 class PitchStep(dm_control_rl.Task):
-    def __init__(self, amplitude_rad: float, *, step_time_s: float = 0.0, duration_s: float = 10.0) -> None:
-        check_step(amplitude_rad, step_time_s, duration_s)
+    """The task; by default a step of ``amplitude_rad`` at ``step_time_s``, or any scenario ``reference``.
+
+    ``control_period_s``: the environment's control step (the reference's grid; default 1 ms).
+    ``sensors``: a :class:`~auvmj.scenario.SensorSpec` (default perfect), seeded by ``seed``.
+    ``initial``: a :class:`~auvmj.scenario.InitialSpec`. ``disturbance``: the pitch moment (N m) per
+    physics step for the whole episode, or None.
+    """
+
+    def __init__(
+        self,
+        amplitude_rad: float,
+        *,
+        step_time_s: float = 0.0,
+        duration_s: float = 10.0,
+        control_period_s: float = 0.001,
+        reference=None,
+        sensors=None,
+        seed: int = 0,
+        initial=None,
+        disturbance: np.ndarray | None = None,
+    ) -> None:
+        for name, value in (("amplitude_rad", amplitude_rad), ("step_time_s", step_time_s), ("duration_s", duration_s),
+                            ("control_period_s", control_period_s)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value)):
+                raise InputError(f"{name} must be a finite number, got {value!r}")
+        if reference is None:
+            check_step(amplitude_rad, step_time_s, duration_s)
+            from auvmj.scenario import ReferenceSpec
+
+            reference = ReferenceSpec(kind="step", amplitude_deg=math.degrees(amplitude_rad), time_s=float(step_time_s))
+            # the step itself in rad, not a round trip through degrees
+            self._step_rad = float(amplitude_rad)
+        else:
+            self._step_rad = None
+        if control_period_s <= 0.0:
+            raise InputError(f"control_period_s must be > 0, got {control_period_s!r}")
         self.amplitude_rad = float(amplitude_rad)
         self.step_time_s = float(step_time_s)
         self.duration_s = float(duration_s)
+        self.control_period_s = float(control_period_s)
+        self.reference_spec = reference
+        observations = int(round(duration_s / control_period_s)) + 1
+        self.reference_values = self.reference_at(np.arange(observations) * self.control_period_s)
+        from auvmj.scenario import InitialSpec, SensorSpec
+        from auvmj.sim.sensors import SensorModel
+
+        self.sensors = SensorModel(sensors if sensors is not None else SensorSpec(), seed, observations)
+        self.initial = initial if initial is not None else InitialSpec()
+        self.disturbance = None if disturbance is None else np.ascontiguousarray(disturbance, dtype=float)
+        self._k = 0  # observation index: 0 at reset, +1 per control step
 
     def reference(self, t: float) -> float:
-        """Pitch reference theta_ref(t) (rad)."""
-        return self.amplitude_rad if t >= self.step_time_s - 1e-12 else 0.0
+        """Pitch reference theta_ref(t) (rad) at one time."""
+        return float(self.reference_at(t))
+
+    def reference_at(self, t) -> np.ndarray:
+        """theta_ref (rad) at the times ``t`` (s)."""
+        from auvmj.sim.reference import evaluate
+
+        if self._step_rad is not None:  # exactly the step in rad
+            return np.where(np.asarray(t, dtype=float) >= self.step_time_s - 1e-12, self._step_rad, 0.0)
+        return evaluate(self.reference_spec, t)
+
+    @property
+    def observation_index(self) -> int:
+        """The current observation index k (control steps since the start)."""
+        return self._k
+
+    def current_reference(self) -> float:
+        """theta_ref at the current control step (rad)."""
+        return float(self.reference_values[min(self._k, self.reference_values.size - 1)])
 
     def initialize_episode(self, physics: PitchPhysics) -> None:
         reset_to_trim(physics.model.ptr, physics.data.ptr)
+        init = self.initial
+        if init.pitch_deg or init.rate_deg_s:
+            d = physics.data.ptr
+            d.qpos[physics._qpos_pitch] = math.radians(init.pitch_deg)
+            d.qvel[physics._qvel_pitch] = math.radians(init.rate_deg_s)
+        physics.disturbance = self.disturbance
+        physics.disturbance_step = 0
+        self._k = 0
 
     def action_spec(self, physics: PitchPhysics) -> specs.BoundedArray:
         m = physics.model.ptr
@@ -85,13 +160,17 @@ class PitchStep(dm_control_rl.Task):
             raise InputError(f"stern-plane command must be finite, got {u} at t = {physics.data.time:.4f} s")
         physics.data.ctrl[physics._actuator] = u
 
+    def after_step(self, physics: PitchPhysics) -> None:
+        self._k += 1
+
     def get_observation(self, physics: PitchPhysics) -> collections.OrderedDict:
+        theta, q = self.sensors.measure(self._k, physics.pitch(), physics.pitch_rate())
         return collections.OrderedDict(
-            pitch=np.array([physics.pitch()]),
-            pitch_rate=np.array([physics.pitch_rate()]),
+            pitch=np.array([theta]),
+            pitch_rate=np.array([q]),
             stern_plane_angle=np.array([physics.stern_plane_angle()]),
-            pitch_reference=np.array([self.reference(physics.data.time)]),
+            pitch_reference=np.array([self.current_reference()]),
         )
 
     def get_reward(self, physics: PitchPhysics) -> float:
-        return -abs(self.reference(physics.data.time) - physics.pitch())
+        return -abs(self.current_reference() - physics.pitch())

@@ -60,6 +60,10 @@
          Force on the tendon (N m per unit length) = gain * ctrl. -->
     <general name="stern_plane" tendon="stern_plane_drive" gainprm="9000" biastype="none"
              ctrllimited="true" ctrlrange="-0.436332312999 0.436332312999"/>
+    <!-- An external pitch moment on the hull (N m, positive nose up): waves, currents, a payload; the
+         run feeds it a precomputed sequence (0 when none). gear = 1.00531753651 cancels the
+         1/(J + D dt/2) of MuJoCo's implicit damping, so the hull feels ctrl N m. -->
+    <motor name="disturbance" joint="pitch" gear="1.00531753651" ctrllimited="false"/>
   </actuator>
 
   <sensor>
@@ -70,6 +74,6 @@
 
   <keyframe>
     <!-- Level trim at the forward speed of the model card, plane centred. -->
-    <key name="trim" qpos="0 0" qvel="0 0" ctrl="0"/>
+    <key name="trim" qpos="0 0" qvel="0 0" ctrl="0 0"/>
   </keyframe>
 </mujoco>

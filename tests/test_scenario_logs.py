@@ -1,0 +1,96 @@
+"""Run logs of scenarios: format 2 carries what the controller saw and the disturbance, the resolved
+scenario runs again to a byte-identical log, replay recomputes the new figures, and version 1 logs
+still read."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from auvmj import scenario as S
+from auvmj.cli import main
+from auvmj.commands.replay import recompute_metrics
+from auvmj.errors import InputError
+from auvmj.runlog import STATE_FIELDS, V1_STATE_FIELDS, state_json_schema
+from auvmj.runlog_read import read_run_log
+from auvmj.sim.episode import run_episode
+
+DATA = Path(__file__).resolve().parent / "data"
+NOISY = """mode = "ideal"
+duration_s = 4.0
+seed = 3
+[controller]
+id = "i_1st"
+[disturbance]
+sine_Nm = 0.1
+sine_period_s = 2.0
+[sensors]
+pitch_noise_deg = 0.2
+pitch_bias_deg = 0.05
+rate_noise_deg_s = 0.5
+"""
+
+
+def test_a_scenario_log_has_the_measurements_and_the_disturbance(tmp_path):
+    s = S.loads(NOISY)
+    episode = run_episode(s.episode_config(), log_path=tmp_path / "run.mcap")
+    log = read_run_log(episode.log_path)
+    assert log.format == "auvmj-runlog/2" and log.steps == 4001
+    assert list(state_json_schema()["properties"]) == list(STATE_FIELDS)
+    assert np.array_equal(log.theta_measured, episode.observed["theta_measured"])
+    assert np.array_equal(log.theta, episode.observed["theta"])
+    err = np.degrees(log.theta_measured - log.theta)
+    assert np.std(err) == pytest.approx(0.2, rel=0.05) and np.mean(err) == pytest.approx(0.05, abs=0.01)
+    t = log.time_ns / 1e9
+    assert log.disturbance_Nm == pytest.approx(0.1 * np.sin(np.pi * np.minimum(t, 3.999)), abs=1e-12)
+    assert S.loads(log.metadata["auvmj.scenario"]["toml"]) == s
+    # replay recomputes the tracking figures; in ideal mode the log has every physics step
+    recomputed = recompute_metrics(log)
+    for key in ("rms_error_deg", "max_abs_error_deg", "plane_travel_deg", "rms_deflection_deg"):
+        assert recomputed[key] == pytest.approx(log.metrics[key], rel=1e-9), key
+    assert recomputed["fraction_at_rate_limit"] is None and log.metrics["fraction_at_rate_limit"] is None
+
+
+def test_scenario_from_a_log_runs_again_to_a_byte_identical_log(tmp_path, capsys):
+    (tmp_path / "s.toml").write_text(NOISY + '[reference]\nkind = "sine"\namplitude_deg = 0.5\nperiod_s = 2.0\n')
+    first, second = tmp_path / "first.mcap", tmp_path / "second.mcap"
+    assert main(["run", "--scenario", str(tmp_path / "s.toml"), "--mode", "realistic", "--log", str(first)]) == 0
+    assert main(["run", "--scenario-from", str(first), "--log", str(second)]) == 0
+    assert first.read_bytes() == second.read_bytes()
+    capsys.readouterr()
+    assert main(["run", "--scenario-from", str(first), "--seed", "4", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["scenario"]["seed"] == 4  # flags override the log's scenario
+    log = read_run_log(first)
+    assert log.metadata["auvmj.run"]["reference_kind"] == "sine"
+    recomputed = recompute_metrics(log)
+    assert "overshoot_pct" not in recomputed and recomputed["rms_error_deg"] > 0
+    # realistic mode: the log holds the 100 Hz control steps, the stored figures the 1 kHz signal
+    assert recomputed["rms_error_deg"] == pytest.approx(log.metrics["rms_error_deg"], rel=0.05)
+    assert recomputed["fraction_at_rate_limit"] is not None
+
+
+def test_scenario_from_a_log_without_one_and_both_sources_are_errors(tmp_path, capsys):
+    assert main(["run", "--scenario-from", str(DATA / "runlog_v1.mcap")]) == 2
+    assert "holds no scenario" in capsys.readouterr().err
+    assert main(["run", "--scenario", "a.toml", "--scenario-from", "b.mcap"]) == 2
+    assert "not both" in capsys.readouterr().err
+
+
+def test_version_1_logs_still_read_and_replay():
+    log = read_run_log(DATA / "runlog_v1.mcap")
+    assert log.format == "auvmj-runlog/1" and log.steps == 301
+    assert log.theta_measured is None and log.disturbance_Nm is None
+    with pytest.raises(InputError, match="has no state field 'theta_measured'"):
+        log.signal("theta_measured")
+    recomputed = recompute_metrics(log)
+    # the step metrics only (the stored ones and any StepMetrics has gained since), no tracking figures
+    assert set(log.metrics) <= set(recomputed) and "rms_error_deg" not in recomputed
+    # from the 100 Hz log against the 1 kHz signal the run stored: close, not equal
+    assert recomputed["overshoot_pct"] == pytest.approx(log.metrics["overshoot_pct"], abs=0.05)
+    assert recomputed["steady_state_error"] == pytest.approx(log.metrics["steady_state_error"], abs=1e-6)
+    assert set(V1_STATE_FIELDS) < set(STATE_FIELDS)
+    assert math.isfinite(log.theta[-1])
