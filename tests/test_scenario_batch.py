@@ -35,8 +35,8 @@ def test_a_batch_of_scenarios_equals_each_run_in_the_loop():
     for i, config in enumerate(configs):
         loop, b = run_episode(config), batch.episode(i)
         assert np.max(np.abs(loop.signals["theta"] - b.signals["theta"])) <= 1e-9, i
-        assert np.array_equal(loop.signals["theta_ref"], b.signals["theta_ref"]), i
         if config.scenario is not None:
+            assert np.array_equal(loop.signals["theta_ref"], b.signals["theta_ref"]), i
             assert np.array_equal(loop.signals["disturbance"], b.signals["disturbance"]), i
             for name in ("theta_measured", "q_measured"):
                 assert np.max(np.abs(loop.observed[name] - b.observed[name])) <= 1e-9, (i, name)

@@ -438,10 +438,11 @@ def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, 
                 theta_m, q_m = task.sensors.measure_all(truth["theta"], truth["q"])
                 observed = {"t": np.arange(truth["theta"].size) * (n * dt), **truth, "theta_measured": theta_m,
                             "q_measured": q_m}
-        elif "delta" in sig:
-            sig["theta_ref"] = np.where(sig["t"] >= c.step_time_s - REFERENCE_EPS, c.amplitude_rad, 0.0)
-        if "delta" in sig and "theta_ref" in sig:
-            tracking = episode_tracking(c, ep.model, sig)
+        if "delta" in sig:
+            reference = sig.get("theta_ref")
+            if reference is None:  # a plain step: not kept, as the loop keeps only its recorded signals
+                reference = np.where(sig["t"] >= c.step_time_s - REFERENCE_EPS, c.amplitude_rad, 0.0)
+            tracking = episode_tracking(c, ep.model, {**sig, "theta_ref": reference})
         episodes[ep.index] = Episode(config=c, control_rate_hz=ep.rate, physics_timestep_s=dt,
                                      signals=sig if keep_signals else {}, metrics=metrics,
                                      saturated=bool(saturated[e]), tracking=tracking, observed=observed)

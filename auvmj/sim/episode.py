@@ -375,11 +375,13 @@ class EpisodeRunner:
                              float(obs["stern_plane_angle"][0]), ref - theta, observed["theta_measured"][k],
                              observed["q_measured"][k], moment_at(k))
             signals = recorder.view()
-            signals["theta_ref"] = task.reference_at(signals["t"])
-            moments = task.disturbance
-            held = signals["t"].size - 1
-            signals["disturbance"] = (np.zeros(held + 1) if moments is None
-                                      else np.append(moments[:held], moments[held - 1]))
+            reference = task.reference_at(signals["t"])
+            if config.scenario is not None:  # a plain step keeps only the recorder's signals (memory)
+                moments = task.disturbance
+                held = signals["t"].size - 1
+                signals["theta_ref"] = reference
+                signals["disturbance"] = (np.zeros(held + 1) if moments is None
+                                          else np.append(moments[:held], moments[held - 1]))
             metrics = None
             if task.reference_spec.is_step:
                 metrics = signal_metrics(
@@ -387,7 +389,7 @@ class EpisodeRunner:
                     t_step=config.step_time_s,
                 )
             del recorder  # its buffer (32 bytes per physics step) is not needed past this point
-            tracking = episode_tracking(config, model, signals)
+            tracking = episode_tracking(config, model, {**signals, "theta_ref": reference})
             written = log.finish(metrics_dict(metrics, tracking)) if log is not None else None
             if progress is not None:
                 progress(1.0)
