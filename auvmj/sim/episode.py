@@ -310,6 +310,11 @@ class EpisodeRunner:
         check_holdable(config.amplitude_rad, model)
         physics, controller = env.physics, self.controller
         recorder = Recorder(physics, self.timing.control_steps, self.substeps)
+        # Everything allocated before the log file is opened: from its opening on, the with block below
+        # owns it (an interrupt in between would leave its temporary file behind).
+        task = env.task
+        n_obs = self.timing.control_steps + 1
+        observed = {name: np.zeros(n_obs) for name in ("t", "theta", "q", "theta_measured", "q_measured")}
         log = None
         if log_path is not None:
             metadata = _run_metadata(
@@ -319,9 +324,6 @@ class EpisodeRunner:
                 log_path, geometry=log_geometry(model.vehicle, physics.model.ptr), metadata=metadata,
                 overwrite=overwrite,
             )
-        task = env.task
-        n_obs = self.timing.control_steps + 1
-        observed = {name: np.zeros(n_obs) for name in ("t", "theta", "q", "theta_measured", "q_measured")}
         with log if log is not None else contextlib.nullcontext():
             saturated = False
             controller.reset()
