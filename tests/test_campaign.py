@@ -143,6 +143,7 @@ def test_a_value_the_vehicle_cannot_take_is_an_error_row(tiny, reference_rows):
         assert r["status"] == "error" and "a0" in r["message"] and r["passed"] is False
     good = [r for r in rows if abs(r["plant.a0"]) < 18.4]
     assert good and all(r["status"] == "ok" and r["message"] is None and r["itae"] > 0 for r in good)
+    assert all(r["rms_error_deg"] > 0 and r["plane_travel_deg"] > 0 for r in good)  # tracking figures too
     for r in good:  # passed is exactly the criteria
         assert r["passed"] == (r["overshoot_pct"] <= 5.0 and abs(r["steady_state_error"]) <= 0.02)
         assert r["linear_stable"] is True

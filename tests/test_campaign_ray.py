@@ -45,3 +45,46 @@ def test_ray_gives_the_same_rows_as_in_process(tmp_path, cluster):
     run_campaign(c, out, RayBackend("auto"), progress=False)
     assert ResultsDir(out).read(c).to_pylist() == expected
     assert len(list((out / "results").glob("part-*.parquet"))) == len(c.batches()) == 3
+
+
+def _ray_task_workers():
+    """Ray worker processes running a campaign batch now (Ray titles them ray::<function>)."""
+    found = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                if open(f"/proc/{d}/cmdline", "rb").read().startswith(b"ray::_worker_batch"):
+                    found.append(int(d))
+            except OSError:
+                pass
+    return found
+
+
+def test_a_killed_ray_worker_has_its_batch_retried(tmp_path, cluster):
+    import signal
+    import threading
+    import time
+
+    c = spec.loads(SPEC.replace("samples = 4", "samples = 12").replace("batch_size = 3", "batch_size = 2"))
+    killed = []
+
+    def kill_one():
+        deadline = time.monotonic() + 60
+        while not killed and time.monotonic() < deadline:
+            for pid in _ray_task_workers():
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+                break
+            time.sleep(0.01)
+
+    killer = threading.Thread(target=kill_one)
+    killer.start()
+    out = tmp_path / "killed"
+    try:
+        run_campaign(c, out, RayBackend("auto"), progress=False)
+    finally:
+        killer.join()
+    assert killed, "no Ray worker was seen running a batch"
+    rows = ResultsDir(out).read(c).to_pylist()
+    assert [r["episode"] for r in rows] == list(range(c.episodes))  # every episode exactly once
+    assert rows == table(c, [r for b in c.batches() for r in batch_rows(c, b)]).to_pylist()

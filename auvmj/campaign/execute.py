@@ -106,7 +106,7 @@ def _run(run_batch, runnable, threads) -> list[tuple[Any, Exception | None]]:
         return []
     try:
         result = run_batch([c for _, c, _ in runnable], models=[m for _, _, m in runnable], threads=threads,
-                           keep_signals=False)
+                           record=("theta", "delta"), keep_signals=True)  # delta: the tracking and actuator figures
     except InputError as exc:
         if len(runnable) == 1:
             return [(None, exc)]

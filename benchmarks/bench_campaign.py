@@ -1,0 +1,87 @@
+"""Benchmark: the campaign machinery against the batched engine alone, and 2 workers against 1.
+
+Measured in one run, realistic mode, the five controllers with the paper's gains, 1 deg steps with a
+servo-lag axis (no plant axis: one vehicle), ``--episodes`` episodes of ``--duration`` s:
+
+  engine_alone      run_batch on one thread over the same episodes' configs (scenarios built
+                    beforehand, one vehicle), batches of the campaign's size: episodes per second.
+  campaign_1x1      auvmj's campaign (spec, draws, scenarios, engine, Parquet parts, progress off)
+                    with 1 local worker of 1 thread.           target: <= 10 % slower than engine_alone
+  campaign_2x1      2 local workers of 1 thread.               target: >= 1.7x campaign_1x1
+  plant_every_ep    campaign_1x1 with plant.a0 drawn in every episode (a vehicle built per episode),
+                    printed as its overhead over campaign_1x1.
+
+Worker start-up (a spawned interpreter importing MuJoCo) is included in the campaign figures; it is
+a fixed cost that a long campaign amortises. The machine may be shared: ratios carry over, not times.
+
+    python benchmarks/bench_campaign.py [--episodes 10000] [--duration 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+
+from auvmj.campaign import spec
+from auvmj.campaign.execute import LocalBackend, _model, run_campaign
+from auvmj.sim.batch import run_batch
+
+SPEC = """
+[campaign]
+name = "bench"
+controllers = ["pd_i", "i_pd", "i_1st", "i_2nd", "pd"]
+samples = {samples}
+seed = 1
+batch_size = 50
+[base]
+mode = "realistic"
+duration_s = {duration}
+transient_s = 1.0
+[axes]
+"servo.rate_deg_s" = {{ uniform = [30.0, 120.0] }}
+{extra}
+"""
+
+
+def campaign_of(episodes: int, duration: float, extra: str = "") -> spec.Campaign:
+    return spec.loads(SPEC.format(samples=max(1, episodes // 5), duration=duration, extra=extra))
+
+
+def engine_alone(c: spec.Campaign) -> float:
+    scen = [c.scenario(c.draw(e)) for e in range(c.episodes)]
+    configs = [s.episode_config() for s in scen]
+    models = [_model(s) for s in scen]
+    start = time.perf_counter()
+    for b in c.batches():
+        run_batch([configs[e] for e in b], models=[models[e] for e in b], threads=1, record=("theta", "delta"))
+    return c.episodes / (time.perf_counter() - start)
+
+
+def campaign_rate(c: spec.Campaign, workers: int) -> float:
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        run_campaign(c, out, LocalBackend(workers), threads=1, progress=False)
+        return c.episodes / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=10000)
+    parser.add_argument("--duration", type=float, default=10.0)
+    args = parser.parse_args()
+    c = campaign_of(args.episodes, args.duration)
+    varied = campaign_of(args.episodes, args.duration, '"plant.a0" = { uniform = [12.0, 17.0] }')
+    alone = engine_alone(c)
+    one = campaign_rate(c, 1)
+    two = campaign_rate(c, 2)
+    plant = campaign_rate(varied, 1)
+    print(f"{c.episodes} episodes of {args.duration:g} s, realistic mode, batches of {c.batch_size}")
+    print(f"  engine_alone     {alone:8.1f} episodes/s")
+    print(f"  campaign_1x1     {one:8.1f} episodes/s   overhead {100 * (alone / one - 1):+.1f} %   (target <= 10 %)")
+    print(f"  campaign_2x1     {two:8.1f} episodes/s   {two / one:.2f}x campaign_1x1   (target >= 1.7x)")
+    print(f"  plant_every_ep   {plant:8.1f} episodes/s   overhead {100 * (one / plant - 1):+.1f} % over campaign_1x1")
+
+
+if __name__ == "__main__":
+    main()
