@@ -12,7 +12,9 @@ servo-lag axis (no plant axis: one vehicle), ``--episodes`` episodes of ``--dura
                     printed as its overhead over campaign_1x1.
 
 Worker start-up (a spawned interpreter importing MuJoCo) is included in the campaign figures; it is
-a fixed cost that a long campaign amortises. The machine may be shared: ratios carry over, not times.
+a fixed cost that a long campaign amortises. Each figure is given per wall second and per CPU second
+(this process and its workers): on a shared machine the CPU figures still compare the machinery's
+cost, while the 2-worker scaling needs two idle cores.
 
     python benchmarks/bench_campaign.py [--episodes 10000] [--duration 10]
 """
@@ -20,6 +22,7 @@ a fixed cost that a long campaign amortises. The machine may be shared: ratios c
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 
@@ -48,21 +51,28 @@ def campaign_of(episodes: int, duration: float, extra: str = "") -> spec.Campaig
     return spec.loads(SPEC.format(samples=max(1, episodes // 5), duration=duration, extra=extra))
 
 
-def engine_alone(c: spec.Campaign) -> float:
+def _cpu() -> float:
+    """CPU seconds of this process and its finished children (the pool's workers once shut down)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def engine_alone(c: spec.Campaign) -> tuple[float, float]:
+    """Episodes per wall second and per CPU second."""
     scen = [c.scenario(c.draw(e)) for e in range(c.episodes)]
     configs = [s.episode_config() for s in scen]
     models = [_model(s) for s in scen]
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), _cpu()
     for b in c.batches():
         run_batch([configs[e] for e in b], models=[models[e] for e in b], threads=1, record=("theta", "delta"))
-    return c.episodes / (time.perf_counter() - start)
+    return c.episodes / (time.perf_counter() - start), c.episodes / (_cpu() - cpu)
 
 
-def campaign_rate(c: spec.Campaign, workers: int) -> float:
+def campaign_rate(c: spec.Campaign, workers: int) -> tuple[float, float]:
     with tempfile.TemporaryDirectory() as out:
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), _cpu()
         run_campaign(c, out, LocalBackend(workers), threads=1, progress=False)
-        return c.episodes / (time.perf_counter() - start)
+        return c.episodes / (time.perf_counter() - start), c.episodes / (_cpu() - cpu)
 
 
 def main() -> None:
@@ -76,11 +86,16 @@ def main() -> None:
     one = campaign_rate(c, 1)
     two = campaign_rate(c, 2)
     plant = campaign_rate(varied, 1)
-    print(f"{c.episodes} episodes of {args.duration:g} s, realistic mode, batches of {c.batch_size}")
-    print(f"  engine_alone     {alone:8.1f} episodes/s")
-    print(f"  campaign_1x1     {one:8.1f} episodes/s   overhead {100 * (alone / one - 1):+.1f} %   (target <= 10 %)")
-    print(f"  campaign_2x1     {two:8.1f} episodes/s   {two / one:.2f}x campaign_1x1   (target >= 1.7x)")
-    print(f"  plant_every_ep   {plant:8.1f} episodes/s   overhead {100 * (one / plant - 1):+.1f} % over campaign_1x1")
+    print(f"{c.episodes} episodes of {args.duration:g} s, realistic mode, batches of {c.batch_size}; load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (wall-clock figures need an idle machine)")
+    print("                   episodes/s (wall)   episodes per CPU s")
+    print(f"  engine_alone     {alone[0]:8.1f}            {alone[1]:8.1f}")
+    print(f"  campaign_1x1     {one[0]:8.1f}            {one[1]:8.1f}   overhead "
+          f"{100 * (alone[0] / one[0] - 1):+.1f} % wall, {100 * (alone[1] / one[1] - 1):+.1f} % CPU   (target <= 10 %)")
+    print(f"  campaign_2x1     {two[0]:8.1f}            {two[1]:8.1f}   {two[0] / one[0]:.2f}x campaign_1x1 wall "
+          "(target >= 1.7x)")
+    print(f"  plant_every_ep   {plant[0]:8.1f}            {plant[1]:8.1f}   overhead "
+          f"{100 * (one[1] / plant[1] - 1):+.1f} % CPU over campaign_1x1")
 
 
 if __name__ == "__main__":

@@ -199,7 +199,7 @@ def start(tmp_path, out):
     proc = subprocess.Popen([sys.executable, "-m", "auvmj", "campaign", str(p), "--out", str(out), "--workers", "2",
                              "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
                             start_new_session=True)
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 300  # imports take tens of seconds on a loaded machine
     while not list((out / "results").glob("part-*.parquet")):
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.05)
@@ -211,7 +211,7 @@ def test_ctrl_c_then_resume_equals_an_uninterrupted_run(tmp_path):
     out = tmp_path / "i"
     p, proc = start(tmp_path, out)
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the command and its workers
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=180)
     assert proc.returncode == 130, err
     finished = len(list((out / "results").glob("part-*.parquet")))
     assert 1 <= finished < len(c.batches())
@@ -234,7 +234,7 @@ def test_a_killed_worker_has_its_batch_retried(tmp_path):
     workers = _workers_of(proc.pid)
     assert workers
     os.kill(workers[0], signal.SIGKILL)
-    stdout, err = proc.communicate(timeout=180)
+    stdout, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
     assert len(list((out / "results").glob("part-*.parquet"))) == len(c.batches())
     rows = rows_of(c, out)

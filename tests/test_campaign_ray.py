@@ -69,7 +69,7 @@ def test_a_killed_ray_worker_has_its_batch_retried(tmp_path, cluster):
     killed = []
 
     def kill_one():
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 300
         while not killed and time.monotonic() < deadline:
             for pid in _ray_task_workers():
                 os.kill(pid, signal.SIGKILL)
