@@ -1,4 +1,4 @@
-"""Campaigns on a real local Ray cluster (127.0.0.1 only), one per session: the same rows as in process."""
+"""Campaigns on a real local Ray cluster (127.0.0.1 only), one for the module: the same rows as in process."""
 
 import os
 
@@ -27,7 +27,7 @@ transient_s = 1.0
 """
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")  # one cluster for all Ray tests, stopped before the rest of the suite
 def cluster():
     # keep the node, GCS and workers on loopback (physics-facts.md, Ray)
     os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
