@@ -160,9 +160,10 @@ def test_unstable_loop_is_recorded_not_refused(tmp_path):
     from auvmj.linear.closed_loop import close_loop
     from auvmj.plant import PitchPlant
     from controllers import make
-    for r in rows:
+    for r in rows:  # against the closed loop's poles on the identified plant
         expected = close_loop(PitchPlant(-1.70, 10.6, -15.0), make(r["controller"]), require_stable=False).is_stable
         assert r["linear_stable"] is expected
+    assert any(not r["linear_stable"] for r in rows)  # the case under test
 
 
 # --- execution -----------------------------------------------------------------------------------

@@ -21,6 +21,7 @@ Each worker process keeps the vehicles it built (:data:`_MODELS`, keyed by mode,
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import warnings
@@ -48,13 +49,11 @@ def _model(s):
     return got
 
 
-def _linear_stable(s) -> bool | None:
-    from auvmj.linear.closed_loop import close_loop
+def _linear_stable(s, model) -> bool:
+    """The vehicle's plant with the controller's law (the check ``auvmj run`` makes before a run)."""
+    from auvmj.linear.closed_loop import loop_stability
 
-    try:
-        return close_loop(s.plant.plant(), s.controller.make(), require_stable=False).is_stable
-    except (AuvmjError, ValueError):
-        return None
+    return loop_stability(model.plant, s.controller.make()).stable
 
 
 def _metric_values(metrics: dict[str, Any]) -> dict[str, Any]:
@@ -78,8 +77,10 @@ def batch_rows(campaign: Campaign, episodes: Iterable[int], threads: int = 1) ->
         rows[e] = row
         try:
             s = campaign.scenario(d)
-            row["linear_stable"] = _linear_stable(s)
-            runnable.append((e, s.episode_config(), _model(s)))
+            model = _model(s)
+            row["linear_stable"] = _linear_stable(s, model)
+            # campaigns never refuse an unstable loop: it is run, and recorded as what the hull did
+            runnable.append((e, dataclasses.replace(s.episode_config(), allow_unstable=True), model))
         except InputError as exc:
             row["message"] = str(exc)
             row["passed"] = False if campaign.criteria else None
@@ -107,7 +108,7 @@ def _run(run_batch, runnable, threads) -> list[tuple[Any, Exception | None]]:
     try:
         result = run_batch([c for _, c, _ in runnable], models=[m for _, _, m in runnable], threads=threads,
                            record=("theta", "delta"), keep_signals=True)  # delta: the tracking and actuator figures
-    except InputError as exc:
+    except AuvmjError as exc:  # a value the engine refuses (PhysicsError: the episode diverged)
         if len(runnable) == 1:
             return [(None, exc)]
         return [out for item in runnable for out in _run(run_batch, [item], threads)]

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from auvmj.campaign.results import BOOL_METRICS, METRICS, STATUSES
+from auvmj.campaign.results import BOOL_METRICS, METRICS, STATUSES, TEXT_METRICS
 from auvmj.campaign.spec import Campaign
 
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile
@@ -55,7 +55,7 @@ def _column(t: pa.Table, name: str) -> np.ndarray:
 def summarize(campaign: Campaign, t: pa.Table) -> dict[str, Any]:
     nc = len(campaign.controllers)
     controllers: dict[str, Any] = {}
-    columns = {m: _column(t, m) for m in METRICS if m not in BOOL_METRICS}
+    columns = {m: _column(t, m) for m in METRICS if m not in BOOL_METRICS + TEXT_METRICS}
     episode = np.asarray(t.column("episode").to_pylist())
     cid = np.asarray(t.column("controller").to_pylist())
     status = np.asarray(t.column("status").to_pylist())

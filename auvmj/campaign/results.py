@@ -26,11 +26,11 @@ import pyarrow.parquet as pq
 from auvmj.errors import InputError
 from auvmj.linear.metrics import StepMetrics, TrackingMetrics
 
-BOOL_METRICS = ("settled",)
-METRICS: tuple[str, ...] = tuple(
-    f.name for f in (*dataclasses.fields(StepMetrics), *dataclasses.fields(TrackingMetrics))
-    if f.name not in ("window_s",)
-)
+_FIELDS = [f for f in (*dataclasses.fields(StepMetrics), *dataclasses.fields(TrackingMetrics)) if f.name != "window_s"]
+METRICS: tuple[str, ...] = tuple(f.name for f in _FIELDS)
+# column types from the metrics' own annotations: flags, texts (why a figure is missing), numbers
+BOOL_METRICS = tuple(f.name for f in _FIELDS if str(f.type).split(" |")[0] == "bool")
+TEXT_METRICS = tuple(f.name for f in _FIELDS if str(f.type).split(" |")[0] == "str")
 STATUSES = ("ok", "diverged", "error")
 MANIFEST = "campaign.json"
 
@@ -39,7 +39,8 @@ def schema(campaign) -> pa.Schema:
     fields = [pa.field("episode", pa.int64(), nullable=False), pa.field("controller", pa.string(), nullable=False),
               pa.field("seed", pa.int64(), nullable=False)]
     fields += [pa.field(a.key, pa.float64() if a.numeric else pa.string()) for a in campaign.axes]
-    fields += [pa.field(m, pa.bool_() if m in BOOL_METRICS else pa.float64()) for m in METRICS]
+    fields += [pa.field(m, pa.bool_() if m in BOOL_METRICS else pa.string() if m in TEXT_METRICS else pa.float64())
+               for m in METRICS]
     fields += [pa.field("saturated", pa.bool_()), pa.field("passed", pa.bool_()),
                pa.field("status", pa.string(), nullable=False), pa.field("message", pa.string()),
                pa.field("linear_stable", pa.bool_())]
