@@ -609,17 +609,21 @@ def loads(text: str, *, source: str = "scenario", base_dir: Path | None = None) 
     return from_dict(data, source=source, base_dir=base_dir)
 
 
+def read_text_file(path: Path, what: str) -> str:
+    """The text of the input file ``path``, or one line naming it as ``what`` (e.g. "scenario")."""
+    try:
+        return path.read_text()
+    except FileNotFoundError:
+        raise InputError(f"{what} {str(path)!r} does not exist") from None
+    except OSError as exc:
+        raise InputError(f"cannot read {what} {str(path)!r}: {exc.strerror or exc}") from None
+
+
 def load(path: str | Path) -> Scenario:
     """The scenario in the TOML file ``path`` (a relative reference CSV is found beside it)."""
     p = Path(path)
-    source = f"scenario {str(p)!r}"
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise InputError(f"{source} does not exist") from None
-    except OSError as exc:
-        raise InputError(f"cannot read {source}: {exc.strerror or exc}") from None
-    return loads(text, source=source, base_dir=p.resolve().parent)
+    text = read_text_file(p, "scenario")
+    return loads(text, source=f"scenario {str(p)!r}", base_dir=p.resolve().parent)
 
 
 def with_overrides(

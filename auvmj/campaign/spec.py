@@ -327,12 +327,7 @@ def _fingerprint(c: Campaign) -> str:
 
 def load(path: str | Path) -> Campaign:
     p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise InputError(f"campaign file {str(p)!r} does not exist") from None
-    except OSError as exc:
-        raise InputError(f"cannot read campaign file {str(p)!r}: {exc.strerror or exc}") from None
+    text = scenarios.read_text_file(p, "campaign file")
     try:
         return loads(text, base_dir=p.resolve().parent)
     except InputError as exc:
