@@ -44,7 +44,6 @@ import math
 from dataclasses import dataclass, fields
 
 import numpy as np
-import scipy.optimize
 
 from auvmj.errors import InputError
 from auvmj.identify import (
@@ -242,8 +241,9 @@ def _check_plant(plant: PitchPlant, vehicle: VehicleDescription, timestep: float
             "a1", f"a1 = {plant.a1:g} 1/s is faster than a {timestep * 1e3:g} ms timestep resolves: a1 must be in"
             f" [0, {MAX_A1_TIMES_DT / timestep:g}] 1/s ({MAX_A1_TIMES_DT:g} / timestep; a shorter timestep allows more)"
         )
-    limit = max_representable_a0(plant.a1, vehicle, timestep, sign=math.copysign(1.0, plant.a0))
-    if abs(plant.a0) > abs(limit):
+    # The corrected a0 grows with |a0|, so comparing it with the skin's limit is the same test as
+    # comparing a0 with max_representable_a0 (whose root-finding is left for the message).
+    if abs(_corrected_a0(plant.a1, plant.a0, timestep)) > continuous_a0_limit(vehicle):
         low, high = (_round_toward_zero(max_representable_a0(plant.a1, vehicle, timestep, sign=x), 4)
                      for x in (-1.0, 1.0))
         raise TermError(
@@ -293,6 +293,8 @@ def max_representable_a0(
 
     def excess(a0: float) -> float:
         return _corrected_a0(a1, a0, timestep) - target
+
+    import scipy.optimize  # here, not at the top: it costs ~0.3 s at start-up, and only this uses it
 
     return float(scipy.optimize.brentq(excess, 0.0, 2.0 * target, xtol=1e-13, rtol=1e-14))
 

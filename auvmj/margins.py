@@ -33,11 +33,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from auvmj.defaults import DEFAULT_INJECTION_RAD
 from auvmj.errors import InputError
 from auvmj.linear.loop import Margins, closed_loop_decay_rate, frequency_response, linear_margins, loop_transfer
 from auvmj.sim.environment import check_mode, default_control_rate_hz, substeps
 
-DEFAULT_INJECTION_RAD = 1e-3
 CROSSOVER_FACTORS = (0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.25)
 # Around a phase crossover far above the gain crossover (PD-I's, at 134 rad/s where |L| ~ 1e-3) the
 # vehicle's integrator adds phase the zero-order-hold model does not have, so the grid reaches wider.

@@ -8,10 +8,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from auvmj.errors import InputError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+# numpy is imported where an array is made, not at the top: the command line's parser reads this
+# module for its defaults, and `auvmj --help` should not pay for numpy (see auvmj.defaults).
 
 
 def require_finite(name: str, value: float) -> float:
@@ -58,16 +63,22 @@ class PitchPlant:
     @property
     def num(self) -> np.ndarray:
         """Numerator coefficients, highest power first."""
+        import numpy as np
+
         return np.array([self.b])
 
     @property
     def den(self) -> np.ndarray:
         """Denominator coefficients, highest power first."""
+        import numpy as np
+
         return np.array([1.0, self.a1, self.a0])
 
     @property
     def poles(self) -> np.ndarray:
         """Open-loop poles, sorted by real part, slowest (closest to zero) first."""
+        import numpy as np
+
         p = np.roots(self.den)
         return p[np.argsort(-p.real, kind="stable")]
 
@@ -87,6 +98,8 @@ class PitchPlant:
 
         Raises :class:`InputError` when the poles are complex: there is no real pole to cancel.
         """
+        import numpy as np
+
         p = self.poles
         if np.any(np.abs(p.imag) > 1e-12 * max(1.0, float(np.max(np.abs(p))))):
             raise InputError(

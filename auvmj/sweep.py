@@ -12,6 +12,7 @@ import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
+from auvmj.defaults import DEFAULT_AMPLITUDES_DEG
 from auvmj.errors import InputError
 from auvmj.fidelity import COMPARED, metric_deltas
 from auvmj.linear.closed_loop import close_loop
@@ -20,7 +21,6 @@ from auvmj.sim.engines import DEFAULT_ENGINE, check_engine, run_episodes
 from auvmj.sim.episode import DEFAULT_DURATION_S, EpisodeConfig, SaturationWarning, check_episode
 from controllers import Controller
 
-DEFAULT_AMPLITUDES_DEG = (0.5, 1.0, 2.0, 2.5, 3.0, 4.0)
 
 
 @dataclass

@@ -17,12 +17,30 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.signal import cont2discrete
 
 from auvmj.errors import InputError
 from controllers.base import Controller
 
 DISCRETISATION = "tustin"
+
+
+def tustin(a, b, c, d, dt: float):
+    """The Tustin (bilinear) discretisation of the state space (a, b, c, d) at sample time ``dt`` (s).
+
+    With M = I - A dt/2: Ad = M^-1 (I + A dt/2), Bd = M^-1 B dt, Cd = C M^-1, Dd = D + C Bd / 2: the
+    generalised bilinear transform at alpha = 1/2, as ``scipy.signal.cont2discrete(..., "bilinear")``
+    computes it (Zhang, Shi and Chen, "On the generalized bilinear transformation", 2007), term for
+    term; the tests compare the two. Written here with numpy's solver because importing
+    ``scipy.signal`` costs about 0.5 s, which every ``auvmj run`` paid before its first physics step.
+    """
+    a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (a, b, c, d))
+    eye = np.eye(a.shape[0])
+    m = eye - 0.5 * dt * a
+    ad = np.linalg.solve(m, eye + 0.5 * dt * a)
+    bd = np.linalg.solve(m, dt * b)
+    cd = np.linalg.solve(m.T, c.T).T
+    dd = d + 0.5 * (c @ bd)
+    return ad, bd, cd, dd
 
 
 def _finite(matrices) -> bool:
@@ -66,7 +84,7 @@ class DiscreteController:
             ss = self.controller.state_space()
             matrices = (ss.a, ss.b, ss.c, ss.d)
             if ss.order and _finite(matrices):
-                ad, bd, cd, dd, _ = cont2discrete(matrices, self.dt, method="bilinear")
+                ad, bd, cd, dd = tustin(*matrices, self.dt)
             else:
                 ad, bd, cd, dd = matrices
         if not _finite((ad, bd, cd, dd)):

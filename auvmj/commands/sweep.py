@@ -21,7 +21,7 @@ HELP = "one controller over a range of pitch steps: where the stern-plane limit 
 
 
 def register(parser: argparse.ArgumentParser) -> None:
-    from auvmj.sweep import DEFAULT_AMPLITUDES_DEG
+    from auvmj.defaults import DEFAULT_AMPLITUDES_DEG
 
     parser.add_argument("--controller", required=True, metavar="ID", help="pd_i, i_pd, i_1st, i_2nd or pd")
     parser.add_argument(

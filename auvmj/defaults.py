@@ -1,0 +1,16 @@
+"""Default values that the command line shows in its ``--help``, kept where they cost nothing to import.
+
+Building the ``auvmj`` parser must not import scipy, MuJoCo or matplotlib (``auvmj --help`` answers in
+well under a second), so a default that a help text prints lives here, and the module that uses it
+imports it from here: one value, one place.
+"""
+
+from __future__ import annotations
+
+# auvmj.margins: amplitude of the sine added to the stern-plane command (rad; 0.057 deg), small enough
+# that neither the deflection nor the rate limit acts (checked on every run, see auvmj.margins).
+DEFAULT_INJECTION_RAD = 1e-3
+
+# auvmj.sweep: the pitch steps of an amplitude sweep (deg), from well inside the stern plane's linear
+# range to beyond the largest holdable pitch of the paper's plant.
+DEFAULT_AMPLITUDES_DEG = (0.5, 1.0, 2.0, 2.5, 3.0, 4.0)
