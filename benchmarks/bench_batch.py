@@ -13,6 +13,10 @@ controllers in turn across the batch, 1 deg steps:
                       against the dm_control episode loop (EpisodeRunner.run).          target >= 3x
   thread_scaling      realistic mode: run_batch on 2 threads against 1.                 target >= 1.7x
 
+On several threads the engine splits the episodes into one part per thread, each run start to end on
+its own thread (``SPLIT_ACROSS_THREADS``); the same figures are also measured with the earlier design,
+rollout's own thread pool stepping every episode at every control period ("pool"), side by side.
+
 Each closed-loop figure is also split into the time inside rollout calls and the rest (controllers,
 recording, checks, metrics). The machine may be shared: ratios, not absolute times, carry over.
 
@@ -66,17 +70,24 @@ class Timed:
         self.originals = (step, metrics)
         self.patched = (timed_step, timed_metrics)
 
-    def __call__(self, cfgs, model, threads: int) -> dict[str, float]:
-        """Wall and CPU seconds of one run_batch: total, inside rollout, metrics; ``loop`` = total - metrics."""
+    def __call__(self, cfgs, model, threads: int, split: bool = True) -> dict[str, float]:
+        """Wall and CPU seconds of one run_batch: total, inside rollout, metrics; ``loop`` = total - metrics.
+
+        With the episodes split across threads, the time inside rollout and in the metrics is summed
+        over the threads, so it is divided by their number (an average per thread)."""
         self.inside = self.metrics = 0.0
         batch_module._RolloutPhysics.step, batch_module.signal_metrics = self.patched
+        batch_module.SPLIT_ACROSS_THREADS = split
         try:
             t0, c0 = time.perf_counter(), time.process_time()
             run_batch(cfgs, models=model, threads=threads, keep_signals=False)
             total, cpu = time.perf_counter() - t0, time.process_time() - c0
         finally:
             batch_module._RolloutPhysics.step, batch_module.signal_metrics = self.originals
-        return {"total": total, "inside": self.inside, "metrics": self.metrics, "loop": total - self.metrics,
+            batch_module.SPLIT_ACROSS_THREADS = True
+        share = threads if split and threads > 1 else 1
+        inside, metrics = self.inside / share, self.metrics / share
+        return {"total": total, "inside": inside, "metrics": metrics, "loop": total - metrics,
                 "cpu_loop": cpu - self.metrics}
 
 
@@ -115,14 +126,16 @@ def main() -> None:
     timed(real_cfg[:8], realistic, 1)  # warm-up
     runner.run()
 
-    rows: dict[str, list] = {k: [] for k in ("real", "real_open", "real_1", "real_open_1", "ideal", "ideal_open",
-                                             "loop")}
+    rows: dict[str, list] = {k: [] for k in ("real", "real_pool", "real_open", "real_1", "real_open_1", "ideal",
+                                             "ideal_pool", "ideal_open", "loop")}
     for _ in range(args.repeats):  # interleaved, so that a noisy machine hits all of them alike
         rows["real"].append(timed(real_cfg, realistic, threads))
+        rows["real_pool"].append(timed(real_cfg, realistic, threads, split=False))
         rows["real_open"].append(open_loop(realistic, real_n, int(round(real_dur / dt)), threads))
         rows["real_1"].append(timed(real_cfg, realistic, 1))
         rows["real_open_1"].append(open_loop(realistic, real_n, int(round(real_dur / dt)), 1))
         rows["ideal"].append(timed(ideal_cfg, ideal, threads))
+        rows["ideal_pool"].append(timed(ideal_cfg, ideal, threads, split=False))
         rows["ideal_open"].append(open_loop(ideal, ideal_n, int(round(ideal_dur / dt)), threads))
         t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(3):
@@ -155,6 +168,11 @@ def main() -> None:
         "realistic_100hz": figures("real", "real_open", real_steps, real_n, real_dur),
         "realistic_100hz_1_thread": one,
         "ideal_physics_rate": figures("ideal", "ideal_open", ideal_steps, ideal_n, ideal_dur),
+        "pool": {  # the earlier design (rollout's thread pool, all episodes per call), same runs
+            "realistic_100hz": figures("real_pool", "real_open", real_steps, real_n, real_dur),
+            "ideal_physics_rate": figures("ideal_pool", "ideal_open", ideal_steps, ideal_n, ideal_dur),
+            "thread_scaling": med("real_1", "loop") / med("real_pool", "loop"),
+        },
         "loop_us_per_step": loop_us,
         # episodes per second per thread, metrics included on both sides (the loop computes them too)
         "speedup_vs_loop": loop_us / (one["us_per_step_closed_loop"] + one["us_per_step_metrics"]),
@@ -169,15 +187,17 @@ def main() -> None:
         return
     print(f"median of {args.repeats}, {threads} threads, us per physics step per episode "
           "(closed loop = run_batch without the metrics, which are listed apart)")
-    for key, label in (("realistic_100hz", "realistic, 100 Hz"), ("realistic_100hz_1_thread", "  same, 1 thread"),
-                       ("ideal_physics_rate", "ideal, 1 kHz")):
-        f = result[key]
+    for key, label in (("realistic_100hz", "realistic, 100 Hz"), ("pool.realistic_100hz", "  same, pool"),
+                       ("realistic_100hz_1_thread", "  same, 1 thread"), ("ideal_physics_rate", "ideal, 1 kHz"),
+                       ("pool.ideal_physics_rate", "  same, pool")):
+        f = result["pool"][key[5:]] if key.startswith("pool.") else result[key]
         print(f"{label:<18} N = {f['n']:>4}, {f['duration_s']:g} s: closed loop {f['us_per_step_closed_loop']:.3f} "
               f"(inside rollout {f['us_per_step_inside_rollout']:.3f}; metrics {f['us_per_step_metrics']:.3f}), "
               f"open-loop rollout {f['us_per_step_open_loop']:.3f}: {f['ratio_to_rollout']:.2f}x "
               f"({f['ratio_to_rollout_with_metrics']:.2f}x with metrics, CPU time {f['cpu_ratio_to_rollout']:.2f}x)")
     print(f"dm_control loop, realistic, one episode: {loop_us:.3f} us per physics step; speedup in CPU time "
           f"{result['cpu_speedup_vs_loop']:.2f}x")
+    print(f"thread scaling with the pool instead: {result['pool']['thread_scaling']:.2f}x")
     r, i = result["realistic_100hz"], result["ideal_physics_rate"]
     headline = {"realistic_100hz": r["ratio_to_rollout"], "ideal_physics_rate": i["ratio_to_rollout"],
                "speedup_vs_loop": result["speedup_vs_loop"], "thread_scaling": result["thread_scaling"]}

@@ -14,8 +14,14 @@ How one batch runs (:func:`run_batch`):
   form their own groups). Within a group each episode may have its own model (rollout takes one
   model per episode) and its own duration (the batch runs to the longest; the shorter ones stop
   being recorded and checked at their own end).
-- One persistent ``mujoco.rollout.Rollout`` thread pool (``threads``, default: the machine's
-  cores) per batch; one rollout call per control period of ``substeps`` physics steps, from the
+- Threads (``threads``, default: the machine's cores): the episodes of a group are split into
+  ``threads`` parts, and each part runs start to end on its own Python thread, with its own
+  ``mujoco.rollout.Rollout`` (no pool: rollout steps on the calling thread, with the GIL released) and
+  its own controllers. Episodes do not interact, so the parts never wait for one another; only their
+  short numpy updates take turns on the GIL. (Rollout's own thread pool, one pool call per control
+  period for the whole group, synchronises every thread at every period and cost 1.3x to 1.6x the
+  open-loop rollout on 2 threads: ``benchmarks/bench_batch.py`` measures both.)
+- One rollout call per control period of ``substeps`` physics steps, from the
   full physics state (``mjSTATE_FULLPHYSICS``: time, qpos, qvel, act, ...) each episode ended the
   previous period with, under the command held over the period. Between calls, one vectorised
   update of all controllers (:class:`controllers.bank.DiscreteControllerBank`) on the observations
@@ -58,6 +64,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -89,6 +96,10 @@ MAX_BATCH_BYTES = 512 * 2**20
 RECORDABLE = ("theta", "q", "delta")
 # The task's reference switches at t >= step_time - REFERENCE_EPS (PitchStep.reference).
 REFERENCE_EPS = 1e-12
+# How threads share a batch: True, each thread runs its own part of the episodes start to end (see
+# the module docstring); False, one rollout thread pool steps every episode at every control period
+# (the earlier design, kept so that benchmarks/bench_batch.py can measure the two side by side).
+SPLIT_ACROSS_THREADS = True
 
 # A hook that writes per-episode extra controls into a control chunk before each rollout call:
 # ``exogenous(indices, k, chunk)`` with the episodes' indices in the batch (N,), the control step k
@@ -335,8 +346,13 @@ class _Conditions:
         return np.where(perfect, theta, theta_m), np.where(perfect, q, q_m)
 
 
+class _Stopped(Exception):
+    """A part of a batch stopped because the caller was interrupted or another part failed."""
+
+
 def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, ...], keep_signals: bool,
-                   exogenous: Exogenous | None, tick: Callable[[int], None]) -> tuple[dict, dict]:
+                   exogenous: Exogenous | None, tick: Callable[[int], None],
+                   stop: threading.Event | None = None) -> tuple[dict, dict]:
     """Run episodes of one group together; return ({index: Episode}, {index: PhysicsError}).
 
     Episodes that end (their duration) or diverge leave the batch at once, so the rest step alone."""
@@ -371,6 +387,8 @@ def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, 
     cols = {name: idx[name] for name in record}
     i_theta, i_q = idx["theta"], idx["q"]
     for k in range(k_max):
+        if stop is not None and stop.is_set():
+            raise _Stopped
         state0 = physics.state0
         if conditions is None:
             t = times[k * n]
@@ -506,21 +524,66 @@ def run_batch(
         per_episode = 8 * steps * len(record) + 8 * steps // eps[0].substeps
         size = max(1, max_batch_bytes // per_episode)
         plan += [eps[i:i + size] for i in range(0, len(eps), size)]
+    split = SPLIT_ACROSS_THREADS and threads > 1
+    if split:  # each sub-batch in `threads` parts of about equal size, run side by side
+        plan = [part for sub in plan for part in _split(sub, threads)]
     total = sum(max(e.control_steps for e in sub) for sub in plan)
     done = 0
     every = max(1, total // 200)
+    lock = threading.Lock()
+    stop = threading.Event()  # set when the caller is interrupted: the parts stop at their next period
 
     def tick(count: int) -> None:
         nonlocal done
-        done += count
-        if progress is not None and (done % every == 0 or done == total):
-            progress(done / total)
+        with lock:
+            done += count
+            if progress is not None and (done % every == 0 or done == total):
+                progress(done / total)
 
     episodes: dict[int, Episode] = {}
     errors: dict[int, PhysicsError] = {}
-    with mj_rollout.Rollout(nthread=threads if threads > 1 else 0) as pool:
-        for sub in plan:
-            got, failed = _run_sub_batch(pool, sub, threads, record, keep_signals, exogenous, tick)
+    if not split:
+        with mj_rollout.Rollout(nthread=threads if threads > 1 else 0) as pool:
+            for sub in plan:
+                got, failed = _run_sub_batch(pool, sub, threads, record, keep_signals, exogenous, tick, stop)
+                episodes.update(got)
+                errors.update(failed)
+    else:
+        for got, failed in _run_parts(plan, threads, record, keep_signals, exogenous, tick, stop):
             episodes.update(got)
             errors.update(failed)
     return BatchResult(episodes=[episodes.get(i) for i in range(len(prepared))], errors=errors, threads=threads)
+
+
+def _split(eps: list[_Prepared], parts: int) -> list[list[_Prepared]]:
+    """``eps`` in at most ``parts`` contiguous parts whose sizes differ by at most one."""
+    size, extra = divmod(len(eps), parts)
+    out, start = [], 0
+    for i in range(parts):
+        end = start + size + (i < extra)
+        if end > start:
+            out.append(eps[start:end])
+        start = end
+    return out
+
+
+def _run_parts(plan, threads: int, record, keep_signals: bool, exogenous, tick, stop: threading.Event):
+    """Run the parts of ``plan`` on ``threads`` threads, each part with its own rollout; yield each
+    part's (episodes, errors). If the caller is interrupted (Ctrl-C) or a part fails, the other parts
+    stop at their next control period and the exception goes on from here."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def run_part(part: list[_Prepared]):
+        with mj_rollout.Rollout(nthread=0) as pool:
+            return _run_sub_batch(pool, part, 1, record, keep_signals, exogenous, tick, stop)
+
+    executor = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="auvmj-batch")
+    try:
+        futures = [executor.submit(run_part, part) for part in plan]
+        for future in futures:
+            yield future.result()
+    except BaseException:
+        stop.set()
+        raise
+    finally:
+        executor.shutdown(wait=True, cancel_futures=True)
