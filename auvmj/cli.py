@@ -132,9 +132,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with signals_unwind():
             try:
-                with deferred():  # Ctrl-C while the commands import waits for the imports to end:
-                    parser = build_parser()  # numpy turns an interrupted import into an ImportError
+                with deferred():  # Ctrl-C while the commands import waits for the imports to end
+                    parser = build_parser()
                 args = parser.parse_args(argv)
+                with deferred():  # numpy turns an interrupted import of its C extension into an
+                    import numpy  # noqa: F401  ImportError; every command needs it, --help does not
                 prefix = f"auvmj {args.command}"
                 code = _run_command(args, prefix)
                 stdout.flush()

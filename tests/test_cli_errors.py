@@ -31,7 +31,7 @@ from conftest import CLI, one_error_line, partial_files, run_cli, start_cli, wai
          "pd_i.K_i = 1e+308: PD-I controller"),
         (["run", "--controller", "pd", "--set", "pd.K_pc=1e308", "--duration", "0.1", "--allow-unstable"],
          "overflow float64"),
-        (["run", "--controller", "pd_i", "--set", "pd_i.K_i=1e308", "--duration", "0.1"], "unstable closed loop"),
+        (["run", "--controller", "pd_i", "--set", "pd_i.K_i=1e308", "--duration", "0.1"], "polynomial overflows double precision"),
     ],
 )
 def test_bad_numbers_are_one_line_and_exit_2(args, expected, capsys):

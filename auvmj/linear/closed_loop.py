@@ -80,6 +80,12 @@ class Stability:
         """One line naming the loop and its poles at or right of the imaginary axis ("" when stable)."""
         if self.stable:
             return ""
+        if not np.all(np.isfinite(self.poles)):
+            return (
+                f"{self.controller.describe()} with plant {self.plant}: the closed loop's characteristic "
+                "polynomial overflows double precision, so it has no poles to check; gains this large are "
+                "not a design the loop can be judged on"
+            )
         return (
             f"{self.controller.describe()} with plant {self.plant} gives an unstable closed loop: "
             f"poles {format_poles(self.poles)} ({format_poles(self.unstable_poles)} not in the left half-plane)"
