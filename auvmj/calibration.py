@@ -40,6 +40,7 @@ sampling (0.5 % in a1 at 1 ms). The calibration therefore solves for the coeffic
 from __future__ import annotations
 
 import cmath
+import functools
 import math
 from dataclasses import dataclass, fields
 
@@ -196,8 +197,12 @@ def _corrected_a0(a1: float, a0: float, dt: float) -> float:
     return (1.0 + det - trace) / (det * dt * dt)
 
 
+@functools.lru_cache(maxsize=1024)
 def discrete_corrected_coefficients(plant: PitchPlant, dt: float) -> PitchCoefficients:
-    """(b, a1, a0) whose MuJoCo step has the poles and DC gain of ``plant`` sampled with a zero-order hold."""
+    """(b, a1, a0) whose MuJoCo step has the poles and DC gain of ``plant`` sampled with a zero-order hold.
+
+    Cached per (plant, timestep): a campaign builds one vehicle per servo draw on the same plant, and
+    the matrix logarithm here was 6 % of a 2 s episode's cost (both arguments are immutable)."""
     a1 = (math.exp(plant.a1 * dt) - 1.0) / dt  # det of the one-step map = exp(-a1 dt)
     a0 = _corrected_a0(plant.a1, plant.a0, dt)
     unit = continuous_pitch_coefficients(*_sampled_pitch_model(a1, a0, 1.0, dt), dt)

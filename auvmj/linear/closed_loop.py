@@ -11,6 +11,7 @@ zero that cancels a plant pole leaves that pole in the list of closed-loop poles
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -108,8 +109,24 @@ def _sorted_poles(den: np.ndarray) -> np.ndarray:
 
 def loop_stability(plant: PitchPlant, controller: Controller) -> Stability:
     """The stability of the linear loop of ``plant`` with ``controller``'s law (two-DOF: C_theta in
-    feedback), without raising. Every command checks this one function before it simulates."""
-    return Stability(plant, controller, _sorted_poles(characteristic_polynomial(plant, controller)))
+    feedback), without raising. Every command checks this one function before it simulates.
+
+    Remembered per (plant, controller) when both are hashable (the plant and the five controllers
+    are frozen dataclasses): a campaign checks the same few loops for thousands of episodes, and the
+    batched engine checks each episode again, which cost 7 % of a 2 s episode."""
+    try:
+        return _remembered_stability(plant, controller)
+    except TypeError:  # an unhashable controller: computed each time
+        return _stability(plant, controller)
+
+
+def _stability(plant: PitchPlant, controller: Controller) -> Stability:
+    poles = _sorted_poles(characteristic_polynomial(plant, controller))
+    poles.flags.writeable = False  # shared by every caller of the remembered result
+    return Stability(plant, controller, poles)
+
+
+_remembered_stability = functools.lru_cache(maxsize=4096)(_stability)
 
 
 def require_stable(plant: PitchPlant, controller: Controller, *, hint: str = "") -> Stability:
