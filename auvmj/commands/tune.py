@@ -9,7 +9,10 @@ from auvmj.commands._common import add_json_argument, add_plant_arguments, plant
 from auvmj.errors import InputError
 
 NAME = "tune"
-HELP = "tune PD-I, I-PD, I-1st and I-2nd the paper's way (zero/pole cancellation + ITAE) and compare"
+HELP = ("tune PD-I, I-PD, I-1st and I-2nd the paper's way (zero/pole cancellation + ITAE) and compare; "
+        "--on ideal|realistic: on the MuJoCo vehicle")
+PHYSICAL_ONLY = ("max_overshoot", "min_phase_margin", "robust", "robust_stat", "export", "popsize", "maxiter",
+                 "duration", "threads")
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -24,13 +27,41 @@ def register(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--max-deflection", type=float, default=None, metavar="RAD",
-        help="reject designs whose peak stern-plane command exceeds RAD for a step of --amplitude",
+        help="reject designs whose peak stern-plane command exceeds RAD for a step of --amplitude "
+             "(with --on: the peak angle of the real plane, at most its limit)",
     )
     parser.add_argument(
-        "--amplitude", type=float, default=1.0, metavar="RAD",
-        help="step amplitude for --max-deflection (default 1 rad)",
+        "--amplitude", type=float, default=None, metavar="RAD",
+        help="step amplitude (default 1 rad for the linear tuning's --max-deflection; with --on, the step the "
+             "vehicle is tuned for, default 1 deg = 0.017453 rad)",
     )
     parser.add_argument("--seed", type=int, default=0, help="differential-evolution seed (default 0)")
+    physical = parser.add_argument_group("tuning on the physical vehicle (--on)")
+    physical.add_argument(
+        "--on", default=None, metavar="MODE",
+        help="ideal or realistic: evaluate every candidate on the MuJoCo vehicle in that mode (ITAE of its step "
+             "response; each generation one batch of the batched engine) instead of the transfer function",
+    )
+    physical.add_argument("--max-overshoot", type=float, default=None, metavar="PCT",
+                          help="reject designs whose physical overshoot exceeds PCT %% of the final value")
+    physical.add_argument("--min-phase-margin", type=float, default=None, metavar="DEG",
+                          help="reject designs whose linear loop of the mode (realistic: with the servo lag, "
+                               "hold and Tustin controller) has a phase margin below DEG")
+    physical.add_argument("--robust", default=None, metavar="SPEC",
+                          help="a campaign TOML file: tune over the vehicles its axes draw (with --seed), "
+                               "the same draws for every candidate")
+    physical.add_argument("--robust-stat", default=None, metavar="STAT",
+                          help="mean (default) or worst ITAE over the --robust vehicles")
+    physical.add_argument("--export", default=None, metavar="FILE",
+                          help="write the tuned controllers as an autopilot runs them (discrete state space at "
+                               "the control rate, Tustin, limits, anti-windup) to FILE (.json)")
+    physical.add_argument("--duration", type=float, default=None, metavar="S",
+                          help="length of each episode (s, default 10, the linear ITAE window)")
+    physical.add_argument("--popsize", type=int, default=None, metavar="N",
+                          help="differential evolution's population multiplier (default 10 x free gains)")
+    physical.add_argument("--maxiter", type=int, default=None, metavar="N", help="generations at most (default 60)")
+    physical.add_argument("--threads", type=int, default=None, metavar="N",
+                          help="threads of the batched engine (default: the machine's cores)")
     add_json_argument(parser)
 
 
@@ -50,11 +81,19 @@ def _parse_bounds(items: list[str]) -> dict[str, dict[str, tuple[float, float]]]
 
 
 def run(args: argparse.Namespace) -> int:
-    from auvmj.linear.tuning import TUNABLE_IDS, tune
-
-    from auvmj.linear.tuning import require_seed
+    from auvmj.linear.tuning import TUNABLE_IDS, require_seed, tune
 
     require_seed("--seed", args.seed)
+    if args.on is not None:
+        from auvmj.commands._tune_physical import run_physical
+
+        return run_physical(args, _parse_bounds(args.bound))
+    given = [name for name in PHYSICAL_ONLY if getattr(args, name) is not None]
+    if given:
+        flag = "--" + given[0].replace("_", "-")
+        raise InputError(f"{flag} applies to the tuning on the vehicle: add --on ideal or --on realistic")
+    if args.amplitude is None:
+        args.amplitude = 1.0
     plant = plant_from_arguments(args)
     ids = args.controller or list(TUNABLE_IDS)
     for cid in ids:

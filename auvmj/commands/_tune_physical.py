@@ -1,0 +1,234 @@
+"""``auvmj tune --on ideal|realistic``: the tuning on the MuJoCo vehicle (:mod:`auvmj.tuning_physical`).
+
+Each controller is tuned by differential evolution with its population run as one batch; then its
+tuned gains, the linear tuner's optimum (``auvmj tune`` with the same ``--bound`` and ``--seed``,
+unconstrained) and the paper's gains are run in the same mode on the same (nominal) vehicle, and
+with ``--robust`` on the campaign's vehicles too, so that the three are compared by one measurement.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from auvmj.commands._common import plant_from_arguments, print_json
+from auvmj.errors import InputError
+
+NAME = "tune"
+PROGRESS_EVERY = 10  # generations between progress lines
+
+
+def _checked(args: argparse.Namespace):
+    """Every flag of the physical tuning checked before any work: one line naming the first bad one."""
+    from auvmj.linear.metrics import MIN_STEP_RAD
+    from auvmj.plant import require_finite
+    from auvmj.sim.task import MAX_STEP_RAD
+    from auvmj.tuning_physical import (
+        DEFAULT_AMPLITUDE_RAD,
+        DEFAULT_DURATION_S,
+        DEFAULT_MAXITER,
+        DEFAULT_POPSIZE,
+        check_mode,
+        check_stat,
+    )
+
+    mode = check_mode(args.on)
+    if args.robust_stat is not None and args.robust is None:
+        raise InputError(f"--robust-stat {args.robust_stat} needs --robust SPEC (a campaign file)")
+    stat = check_stat(args.robust_stat if args.robust_stat is not None else "mean")
+    amplitude = DEFAULT_AMPLITUDE_RAD if args.amplitude is None else require_finite("--amplitude", args.amplitude)
+    if not MIN_STEP_RAD <= abs(amplitude) < MAX_STEP_RAD:
+        raise InputError(f"--amplitude {amplitude:g}: expected a pitch step (rad) with {MIN_STEP_RAD:g} <= |step| "
+                         f"< {MAX_STEP_RAD:.6g} (90 deg)")
+    duration = DEFAULT_DURATION_S if args.duration is None else require_finite("--duration", args.duration)
+    if not duration > 0.0:
+        raise InputError(f"--duration {duration:g}: expected a positive episode length (s)")
+    for flag, value in (("--popsize", args.popsize), ("--maxiter", args.maxiter), ("--threads", args.threads)):
+        if value is not None and value < 1:
+            raise InputError(f"{flag} {value}: expected a whole number >= 1")
+    export = None
+    if args.export is not None:
+        from auvmj.outputs import check_output_file
+
+        export = check_output_file(args.export, flag="--export", suffix=".json", make_parents=True)
+    return dict(mode=mode, stat=stat, amplitude=amplitude, duration=duration, export=export,
+                popsize=args.popsize or DEFAULT_POPSIZE, maxiter=args.maxiter or DEFAULT_MAXITER)
+
+
+def run_physical(args: argparse.Namespace, bounds: dict) -> int:
+    from auvmj.tuning_physical import TUNABLE_IDS, Constraints, PhysicalObjective, nominal_vehicles, robust_vehicles
+
+    opts = _checked(args)
+    mode = opts["mode"]
+    ids = list(dict.fromkeys(args.controller or TUNABLE_IDS))
+    for cid in ids:
+        if cid not in TUNABLE_IDS:
+            raise InputError(f"cannot tune {cid!r}; tunable controllers: {', '.join(TUNABLE_IDS)}")
+    for cid in bounds:
+        if cid not in ids:
+            raise InputError(f"--bound names {cid!r}, which is not being tuned ({', '.join(ids)})")
+    plant = plant_from_arguments(args)
+    nominal = nominal_vehicles(plant, mode)
+    constraints = Constraints(args.max_overshoot, args.max_deflection, args.min_phase_margin).checked(
+        nominal[0].model.deflection_limit_rad)
+    common = dict(mode=mode, amplitude_rad=opts["amplitude"], duration_s=opts["duration"], constraints=constraints,
+                  threads=args.threads)
+    robust = {}
+    if args.robust is not None:
+        for cid in ids:  # checked (and built) for all before the first tuning starts
+            robust[cid] = robust_vehicles(args.robust, mode=mode, seed=args.seed, amplitude_rad=opts["amplitude"],
+                                          duration_s=opts["duration"], controller_id=cid)
+    rows, results = [], []
+    for i, cid in enumerate(ids, 1):
+        vehicles = robust.get(cid, nominal)
+        objective = PhysicalObjective(vehicles, stat=opts["stat"], **common)
+        if not args.json:
+            where = f"{len(vehicles)} vehicles of {args.robust}" if args.robust else "the nominal vehicle"
+            print(f"[{i}/{len(ids)}] tuning {cid} on {where} in {mode} mode ...", file=sys.stderr, flush=True)
+        result = _tune_one(cid, objective, plant, bounds.get(cid), args, opts)
+        comparison = _compare(cid, result, plant, args.seed, bounds.get(cid), nominal, robust.get(cid), opts, common)
+        rows.append(_row(cid, result, comparison, opts, constraints))
+        results.append(result)
+    payload = {
+        "plant": {"b": plant.b, "a1": plant.a1, "a0": plant.a0},
+        "on": mode,
+        "amplitude_rad": opts["amplitude"],
+        "duration_s": opts["duration"],
+        "seed": args.seed,
+        "constraints": constraints.to_json(),
+        "robust": None if args.robust is None else {"spec": args.robust, "stat": opts["stat"],
+                                                    "vehicles": [v.label for v in robust[ids[0]]]},
+        "controllers": rows,
+    }
+    if opts["export"] is not None:
+        from auvmj.export import write_export
+
+        feasible = [r.controller for r in results if r.feasible]
+        if feasible:
+            write_export(opts["export"], feasible, model=nominal[0].model, mode=mode)
+    if args.json:
+        print_json(payload)
+    else:
+        print(_report(payload))
+    infeasible = [r["id"] for r in rows if not r["feasible"]]
+    if infeasible:
+        print(f"auvmj {NAME}: no feasible design on the vehicle for {', '.join(infeasible)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _tune_one(cid, objective, plant, bounds, args, opts):
+    import time
+
+    from auvmj.tuning_physical import tune_physical
+
+    start = time.monotonic()
+
+    def progress(generation: int, best: float) -> None:
+        if not args.json and (generation % PROGRESS_EVERY == 0):
+            print(f"auvmj {NAME}: {cid} generation {generation}/{opts['maxiter']}, best cost {best:.6g} "
+                  f"({time.monotonic() - start:.0f} s)", file=sys.stderr, flush=True)
+
+    return tune_physical(cid, objective, plant, bounds=bounds, seed=args.seed, popsize=opts["popsize"],
+                         maxiter=opts["maxiter"], progress=progress)
+
+
+def _compare(cid, result, plant, seed, bounds, nominal, robust, opts, common) -> dict:
+    """The tuned, the linearly tuned and the paper's gains, measured the same way on the same vehicles."""
+    from auvmj.linear.tuning import tune
+    from auvmj.tuning_physical import PhysicalObjective, phase_margin_deg
+    from controllers import make
+
+    linear = tune(cid, plant, bounds=bounds, seed=seed)
+    sets = {"tuned": result.controller, "linear": linear.controller if linear.feasible else None, "paper": make(cid)}
+    present = {k: c for k, c in sets.items() if c is not None}
+    outcomes = dict(zip(present, PhysicalObjective(nominal, **common).evaluate(list(present.values()))))
+    robust_outcomes = {}
+    if robust is not None:
+        robust_outcomes = dict(zip(present, PhysicalObjective(robust, stat=opts["stat"], **common)
+                                   .evaluate(list(present.values()))))
+    out = {}
+    for name, c in sets.items():
+        if c is None:
+            out[name] = {"params": None, "status": "none", "reason": linear.reason}
+            continue
+        o = outcomes[name]
+        try:
+            pm = phase_margin_deg(c, nominal[0].model, common["mode"])
+        except InputError:
+            pm = None
+        entry = {"params": c.params(), "status": o.status, "reason": o.reason, "metrics": o.metrics,
+                 "plane_peak_rad": o.plane_peak_rad, "phase_margin_deg": pm}
+        if robust is not None:
+            r = robust_outcomes[name]
+            entry["robust"] = {"stat": opts["stat"], "itae": r.itae, "itae_per_vehicle": list(r.itae_per_vehicle),
+                               "worst_overshoot_pct": r.overshoot_pct, "worst_plane_peak_rad": r.plane_peak_rad,
+                               "status": r.status, "reason": r.reason}
+        out[name] = entry
+    out["linear"]["linear_itae"] = linear.itae if linear.feasible else None  # the unit-step ITAE it minimised
+    return out
+
+
+def _row(cid, result, comparison, opts, constraints) -> dict:
+    o = result.outcome
+    tuned, paper = comparison["tuned"], comparison["paper"]
+    metric = (lambda e, k: (e.get("metrics") or {}).get(k))
+    return {
+        "id": cid,
+        "feasible": result.feasible,
+        "reason": result.reason,
+        "params": result.controller.params() if result.feasible else None,
+        "itae": metric(tuned, "itae") if result.feasible else None,  # physical (rad s^2, for the step)
+        "paper_itae": metric(paper, "itae"),
+        "peak_deflection": tuned["plane_peak_rad"] if result.feasible else None,  # the real plane (rad)
+        "paper_peak_deflection": paper["plane_peak_rad"],
+        "objective": o.itae,  # the tuned statistic (the nominal ITAE, or --robust's mean or worst)
+        "at_bound": list(result.at_bound),
+        "bounds": {k: list(v) for k, v in result.bounds.items()},
+        "evaluations": result.episodes,
+        "generations": result.generations,
+        "seconds": result.seconds,
+        "notes": list(result.notes),
+        "physical": {"mode": opts["mode"], "amplitude_rad": opts["amplitude"], "duration_s": opts["duration"],
+                     "vehicle": "nominal", **comparison},
+    }
+
+
+def _fmt(x, spec: str = ".5g") -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    return format(x, spec)
+
+
+def _report(payload: dict) -> str:
+    c = payload["constraints"]
+    limits = ", ".join(f"{k} {v:g}" for k, v in c.items() if v is not None) or "none"
+    lines = [f"Tuning on the {payload['on']} vehicle: a {math.degrees(payload['amplitude_rad']):.4g} deg step, "
+             f"ITAE over {payload['duration_s']:g} s (rad s^2); constraints: {limits}"]
+    if payload["robust"]:
+        r = payload["robust"]
+        lines.append(f"objective: the {r['stat']} ITAE over {len(r['vehicles'])} vehicles of {r['spec']}")
+    for row in payload["controllers"]:
+        p = row["physical"]
+        lines += ["", f"{row['id']}: {row['evaluations']} episodes in {row['generations']} generations, "
+                      f"{row['seconds']:.1f} s" + ("" if row["feasible"] else f": NOT FEASIBLE ({row['reason']})")]
+        names = list(p["paper"]["params"])
+        lines.append(f"  {'':<22}{'physical optimum':>18}{'linear optimum':>18}{'paper':>18}")
+        for n in names:
+            lines.append(f"  {n:<22}" + "".join(f"{_fmt((p[k]['params'] or {}).get(n), '.6g'):>18}"
+                                                for k in ("tuned", "linear", "paper")))
+        for label, key in (("ITAE", "itae"), ("overshoot (%)", "overshoot_pct"), ("settling time (s)", "settling_time_s"),
+                           ("steady-state error", "steady_state_error")):
+            lines.append(f"  {label:<22}" + "".join(f"{_fmt((p[k].get('metrics') or {}).get(key)):>18}"
+                                                    for k in ("tuned", "linear", "paper")))
+        lines.append(f"  {'plane peak (rad)':<22}" + "".join(f"{_fmt(p[k].get('plane_peak_rad')):>18}"
+                                                             for k in ("tuned", "linear", "paper")))
+        lines.append(f"  {'phase margin (deg)':<22}" + "".join(f"{_fmt(p[k].get('phase_margin_deg')):>18}"
+                                                               for k in ("tuned", "linear", "paper")))
+        if payload["robust"]:
+            lines.append(f"  {payload['robust']['stat'] + ' ITAE, robust':<22}" + "".join(
+                f"{_fmt((p[k].get('robust') or {}).get('itae')):>18}" for k in ("tuned", "linear", "paper")))
+        for note in row["notes"]:
+            lines.append(f"  note: {note}")
+    return "\n".join(lines)

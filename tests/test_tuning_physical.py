@@ -1,0 +1,218 @@
+"""Tuning on the physical vehicle (auvmj.tuning_physical, ``auvmj tune --on``) and the export.
+
+Small populations and few generations keep this file short; the full tuning's figures are in the
+README and its speed in benchmarks/bench_physical_tuning.py."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from auvmj import cli
+from auvmj.campaign import spec
+from auvmj.export import run_export, write_export
+from auvmj.linear.loop import frequency_response, linear_margins
+from auvmj.margins import mode_loop
+from auvmj.plant import PAPER_PLANT
+from auvmj.sim.episode import EpisodeConfig, run_episode
+from auvmj.tuning_physical import (
+    Constraints,
+    PhysicalObjective,
+    Vehicle,
+    loop_response,
+    phase_margin_deg,
+    plant_map,
+    robust_vehicles,
+    tune_physical,
+)
+from conftest import one_error_line
+from controllers import CONTROLLER_IDS, make
+from controllers.discrete import DiscreteController
+
+STEP = math.radians(1.0)
+
+
+def _single_episode(controller, mode, duration_s=10.0, amplitude=STEP):
+    """The normal single-episode path (the dm_control loop, as ``auvmj run`` runs it)."""
+    return run_episode(EpisodeConfig(controller, amplitude, duration_s=duration_s, mode=mode))
+
+
+def _assert_same_metrics(reported: dict, measured: dict) -> None:
+    for key, value in reported.items():
+        if isinstance(value, float):
+            assert measured[key] == pytest.approx(value, rel=1e-6, abs=1e-12), key
+        else:
+            assert measured[key] == value, key
+
+
+@pytest.mark.parametrize("mode", ["ideal", "realistic"])
+def test_the_fast_loop_is_python_controls_loop_and_gives_its_phase_margin(mode, ideal, realistic):
+    model = realistic if mode == "realistic" else ideal
+    ad, bd, period = plant_map(model, mode)
+    omega = np.logspace(-2, 2, 40)
+    for cid in CONTROLLER_IDS:
+        c = make(cid)
+        loop = mode_loop(c, mode, model)
+        ours = loop_response(DiscreteController(c, period), (ad, bd), omega)
+        np.testing.assert_allclose(ours, frequency_response(loop, omega), rtol=1e-12)
+        reference = linear_margins(loop).phase_margin_deg
+        got = phase_margin_deg(c, model, mode)
+        assert (got is None) == (reference is None)
+        if reference is not None:
+            assert got == pytest.approx(reference, abs=1e-9)
+
+
+def test_tuned_gains_rerun_alone_give_the_reported_metrics_and_meet_the_constraint(realistic):
+    limit = 1.0
+    objective = PhysicalObjective([Vehicle(realistic)], mode="realistic", constraints=Constraints(max_overshoot_pct=limit),
+                                  threads=2)
+    result = tune_physical("i_1st", objective, PAPER_PLANT, seed=3, popsize=4, maxiter=6)
+    assert result.feasible, result.reason
+    assert result.batches == result.generations + 1  # the initial population, then one batch per generation
+    episode = _single_episode(result.controller, "realistic")
+    _assert_same_metrics(result.outcome.metrics, episode.metrics_dict())
+    assert episode.metrics.overshoot_pct <= limit
+    assert result.outcome.itae == pytest.approx(episode.metrics.itae, rel=1e-12)
+    # the recipe's cancellation holds on the result (eq. 10: the zero on the plant's slow pole)
+    assert result.controller.z == pytest.approx(-PAPER_PLANT.slowest_real_pole())
+
+
+def test_the_same_seed_gives_the_same_gains_and_another_seed_other_gains(realistic):
+    def gains(seed):
+        objective = PhysicalObjective([Vehicle(realistic)], mode="realistic", threads=2)
+        return tune_physical("pd_i", objective, PAPER_PLANT, seed=seed, popsize=3, maxiter=2).controller.params()
+
+    first = gains(5)
+    assert gains(5) == first
+    assert gains(6) != first
+
+
+def test_unstable_and_unsettled_candidates_are_penalised_not_raised(realistic):
+    objective = PhysicalObjective([Vehicle(realistic)], mode="realistic", threads=2)
+    unstable = make("i_1st", K_i=+50.0)  # the integral gain's sign must be that of -b
+    limit_cycle = make("pd_i", K_pc=-194.69, K_d=-117.68, K_i=10.0)  # 100x the paper's loop gain, rate-limited
+    paper = make("pd_i")
+    out = objective.evaluate([unstable, limit_cycle, paper])
+    assert [o.status for o in out] == ["unstable", "not_settled", "ok"]
+    assert out[0].cost > out[1].cost > out[2].cost
+    assert out[2].itae == pytest.approx(_single_episode(paper, "realistic").metrics.itae, rel=1e-12)
+
+
+def test_deflection_and_phase_margin_constraints_are_judged_on_the_real_plane_and_the_linear_loop(realistic):
+    paper = make("i_1st")
+    free = PhysicalObjective([Vehicle(realistic)], mode="realistic", threads=2).evaluate([paper])[0]
+    episode = _single_episode(paper, "realistic")
+    plane = np.max(np.abs(episode.signals["delta"]))
+    assert free.plane_peak_rad == pytest.approx(plane, rel=1e-12)
+    assert free.plane_peak_rad < free.metrics["peak_deflection"]  # the servo lags the command's peak
+    pm = linear_margins(mode_loop(paper, "realistic", realistic)).phase_margin_deg
+    tight = Constraints(max_deflection_rad=0.9 * plane, min_phase_margin_deg=pm + 1.0)
+    judged = PhysicalObjective([Vehicle(realistic)], mode="realistic", constraints=tight, threads=2).evaluate([paper])[0]
+    assert judged.status == "infeasible" and judged.phase_margin_deg == pytest.approx(pm, abs=1e-9)
+    loose = Constraints(max_deflection_rad=1.1 * plane, min_phase_margin_deg=pm - 1.0)
+    assert PhysicalObjective([Vehicle(realistic)], mode="realistic", constraints=loose,
+                             threads=2).evaluate([paper])[0].status == "ok"
+
+
+CAMPAIGN = """
+[campaign]
+name = "robust"
+controllers = ["pd_i", "i_1st"]
+samples = 2
+seed = 99
+
+[base]
+mode = "ideal"
+
+[axes]
+"plant.a0" = { normal = [14.8, 1.5] }
+"servo.lag_s" = [0.04, 0.06]
+"""
+
+
+def test_robust_vehicles_are_the_campaigns_draws_with_the_tuners_seed(tmp_path):
+    path = tmp_path / "robust.toml"
+    path.write_text(CAMPAIGN)
+    vehicles = robust_vehicles(str(path), mode="realistic", seed=7, amplitude_rad=STEP, duration_s=5.0,
+                               controller_id="i_1st")
+    campaign = dataclasses.replace(spec.load(path), seed=7, controllers=("i_1st",))
+    assert len(vehicles) == 4  # 2 grid points x 2 samples
+    for e, v in enumerate(vehicles):
+        d = campaign.draw(e)
+        assert v.model.plant.a0 == d.values["plant.a0"]
+        assert v.model.params.servo_time_constant_s == pytest.approx(d.values["servo.lag_s"])
+        assert v.model.mode == "realistic" and v.scenario.duration_s == 5.0
+    other = robust_vehicles(str(path), mode="realistic", seed=8, amplitude_rad=STEP, duration_s=5.0,
+                            controller_id="i_1st")
+    assert [v.model.plant.a0 for v in other] != [v.model.plant.a0 for v in vehicles]
+    # the statistic over the vehicles: mean and worst of each vehicle's own ITAE
+    c = make("i_1st")
+    mean, worst = (PhysicalObjective(vehicles, mode="realistic", duration_s=5.0, stat=s, threads=2).evaluate([c])[0]
+                   for s in ("mean", "worst"))
+    alone = [PhysicalObjective([v], mode="realistic", duration_s=5.0, threads=2).evaluate([c])[0].itae for v in vehicles]
+    assert mean.itae_per_vehicle == pytest.approx(alone, rel=1e-12)
+    assert mean.itae == pytest.approx(np.mean(alone)) and worst.itae == pytest.approx(max(alone))
+
+
+def test_tune_on_the_vehicle_from_the_cli_reruns_with_auvmj_run_and_exports(tmp_path, capsys):
+    export = tmp_path / "out" / "pd_i.json"
+    argv = ["tune", "--on", "realistic", "--controller", "pd_i", "--max-overshoot", "1", "--popsize", "4",
+            "--maxiter", "8", "--seed", "1", "--json", "--export", str(export)]
+    assert cli.main(argv) == 0
+    payload = json.loads(capsys.readouterr().out)
+    (row,) = payload["controllers"]
+    assert row["feasible"] and payload["on"] == "realistic"
+    physical = row["physical"]
+    assert set(physical) >= {"tuned", "linear", "paper"}
+    assert physical["tuned"]["metrics"]["overshoot_pct"] <= 1.0
+    assert row["itae"] == physical["tuned"]["metrics"]["itae"]
+    assert physical["paper"]["params"] == make("pd_i").params()
+    assert physical["paper"]["metrics"]["overshoot_pct"] > 1.0  # the paper's PD-I overshoots on the real servo
+    for name in ("tuned", "linear", "paper"):
+        sets = [f"pd_i.{k}={v!r}" for k, v in physical[name]["params"].items()]
+        run = ["run", "--controller", "pd_i", "--mode", "realistic", "--duration", "10", "--json"]
+        for s in sets:
+            run += ["--set", s]
+        assert cli.main(run) == 0
+        _assert_same_metrics(physical[name]["metrics"], json.loads(capsys.readouterr().out)["metrics"])
+    (entry,) = json.loads(export.read_text())["controllers"]
+    assert entry["id"] == "pd_i" and entry["gains"] == row["params"] and entry["control_rate_hz"] == pytest.approx(100.0)
+    assert entry["discretisation"] == "tustin" and entry["limits"]["deflection_rad"] == pytest.approx(math.radians(25))
+
+
+@pytest.mark.parametrize("cid", CONTROLLER_IDS)
+def test_the_export_alone_reproduces_the_controller_the_loop_runs(cid, realistic, tmp_path):
+    c = make(cid)
+    path = write_export(tmp_path / "c.json", [c], model=realistic, mode="realistic")
+    (entry,) = json.loads(path.read_text())["controllers"]
+    rng = np.random.default_rng(0)
+    k = 400
+    r = np.where(np.arange(k) >= 10, 0.3, 0.0)  # a step large enough to saturate every controller
+    theta, q = rng.normal(0.0, 0.05, k), rng.normal(0.0, 0.2, k)
+    dc = DiscreteController(c, 0.01, limit=realistic.deflection_limit_rad)
+    expected = np.array([dc.step(*w) for w in zip(r, theta, q)])
+    got = run_export(entry, r, theta, q)
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-15)
+    assert np.any(np.abs(expected) == realistic.deflection_limit_rad)  # the limit was exercised
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--on", "sideways"], "--on 'sideways': expected one of ideal, realistic"),
+        (["--on", "realistic", "--max-overshoot", "-1"], "--max-overshoot -1: expected an overshoot >= 0"),
+        (["--on", "realistic", "--robust", "no/such/campaign.toml"], "campaign file 'no/such/campaign.toml' does not exist"),
+        (["--on", "realistic", "--robust-stat", "median"], "--robust-stat median needs --robust"),
+        (["--on", "ideal", "--max-deflection", "1.0"], "--max-deflection 1: expected a stern-plane angle in (0, 0.436332]"),
+        (["--max-overshoot", "1"], "--max-overshoot applies to the tuning on the vehicle: add --on"),
+        (["--on", "realistic", "--amplitude", "0"], "--amplitude 0: expected a pitch step"),
+        (["--on", "realistic", "--export", "x.txt"], "--export 'x.txt' must end in .json"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(args, expected, capsys):
+    assert cli.main(["tune", *args]) == 2
+    assert expected in one_error_line(capsys.readouterr().err, "tune")
