@@ -356,17 +356,21 @@ class Scenario:
         return tomli_w.dumps(self.to_dict())
 
     # What the engine needs, in its own units.
+    def step_rad(self) -> tuple[float, float]:
+        """(amplitude_rad, step_time_s) of the task: the step's, or for another reference its largest
+        |value| (rad, the holdability check) and 0 s."""
+        ref = self.reference
+        if ref.is_step:
+            return math.radians(ref.amplitude_deg), ref.time_s
+        from auvmj.sim.reference import largest_value_rad
+
+        return largest_value_rad(ref, self.duration_s), 0.0
+
     def episode_config(self):
         """The :class:`auvmj.sim.episode.EpisodeConfig` of this scenario (the controller must be named)."""
         from auvmj.sim.episode import EpisodeConfig
 
-        ref = self.reference
-        if ref.is_step:
-            amplitude, step_time = math.radians(ref.amplitude_deg), ref.time_s
-        else:
-            from auvmj.sim.reference import largest_value_rad
-
-            amplitude, step_time = largest_value_rad(ref, self.duration_s), 0.0
+        amplitude, step_time = self.step_rad()
         return EpisodeConfig(
             self.controller.make(),
             amplitude,

@@ -237,12 +237,19 @@ def episode_tracking(config: EpisodeConfig, model, signals: dict[str, np.ndarray
 
 def _conditions(config: EpisodeConfig, model) -> dict | None:
     """The task's scenario keywords (reference, sensors, seed, initial state, disturbance sequence)."""
-    s = config.scenario
-    if s is None:
+    if config.scenario is None:
         return None
     dt = model.timestep
     rate = config.control_rate_hz or default_control_rate_hz(config.mode, dt)
-    steps = control_timing(config.duration_s, rate, dt).physics_steps
+    return scenario_conditions(config.scenario, model, control_timing(config.duration_s, rate, dt).physics_steps)
+
+
+def scenario_conditions(s: Scenario, model, physics_steps: int) -> dict:
+    """The :class:`~auvmj.sim.task.PitchStep` keywords of scenario ``s`` on ``model`` for an episode of
+    ``physics_steps``: reference, sensors, seed, initial state and the disturbance moment sequence
+    (drawn from ``s.seed``'s streams)."""
+    dt = model.timestep
+    steps = physics_steps
     moments = None
     if s.disturbance.active:
         from auvmj.sim.disturbance import moment_sequence
