@@ -57,6 +57,11 @@ Speed: :meth:`RunLogWriter.log_step` only appends ten floats to a buffer (well u
 fixed layout, JSON numbers by orjson) and handed to the Foxglove SDK's MCAP writer.
 ``benchmarks/bench_log_write.py`` measures the whole cost per control step.
 
+The same messages, live: :class:`RunMessages` encodes each block once and logs it on every
+:class:`RunChannels` it has, the file's and those of ``auvmj run --live``'s WebSocket server
+(:mod:`auvmj.live`, on a context of its own), so the stream and the log carry the same bytes;
+without ``--log`` a :class:`RunMessages` without a file feeds the stream alone.
+
 Files are deterministic: no wall-clock time anywhere (the MCAP header names the SDK's version only),
 metadata in a fixed order, lz4-compressed chunks written on the calling thread.
 """
@@ -436,39 +441,45 @@ class _SdkWriteWarnings(logging.Filter):
 logging.getLogger("foxglove.log_sink_set").addFilter(_SdkWriteWarnings())
 
 
-class RunLogWriter:
-    """Writes one run's MCAP log; use it as a context manager and call :meth:`finish` at the end.
+class RunChannels:
+    """The run's three channels on one :class:`foxglove.Context`: every sink of that context (an MCAP
+    file, a WebSocket server) gets what is logged on them. Made in the order the file numbers them."""
 
-    >>> with RunLogWriter(path, geometry=geometry, metadata={"auvmj.run": {...}}) as log:
-    ...     for each control step: log.log_step(t, theta, theta_ref, q, delta_cmd, delta, error)
-    ...     log.finish(metrics.to_dict())
-
-    The constructor checks the path (:func:`check_log_path`; an existing file only with
-    ``overwrite``) and the metadata and opens its own temporary file beside PATH, so a bad path
-    fails before the simulation starts. See the module docstring for what each way out leaves.
-    """
-
-    def __init__(
-        self,
-        path: str | os.PathLike,
-        *,
-        geometry: LogGeometry,
-        metadata: Mapping[str, Mapping[str, str]],
-        block_steps: int = DEFAULT_BLOCK_STEPS,
-        overwrite: bool = False,
-    ) -> None:
+    def __init__(self, context) -> None:
         from foxglove.channels import SceneUpdateChannel
-        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
         from foxglove.messages import FrameTransforms
 
         import foxglove
 
-        self.path = check_log_path(path, overwrite=overwrite)
+        self.tf = foxglove.Channel(
+            TOPIC_TF, schema=FrameTransforms.get_schema(), message_encoding="protobuf", context=context
+        )
+        self.state = foxglove.Channel(TOPIC_STATE, schema=state_json_schema(), context=context)
+        self.scene = SceneUpdateChannel(TOPIC_SCENE, context=context)
+
+    def log_scene(self, geometry: LogGeometry, log_time: int = 0) -> None:
+        """The hull and the stern plane (:func:`_scene_update`), at ``log_time`` (ns)."""
+        with deferred():
+            self.scene.log(_scene_update(geometry), log_time=log_time)
+
+    def close(self) -> None:
+        with deferred():
+            for channel in (self.tf, self.state):
+                channel.close()
+
+
+class RunMessages:
+    """A run's ``/tf`` and ``/auv/state`` messages: one per control step, buffered, encoded a block at
+    a time (:func:`encode_transforms`, :func:`encode_states`) and logged, the same bytes, on every
+    :class:`RunChannels` added (the log file's, the live view's). Without a file (``auvmj run --live``
+    alone) it is used as it is; :class:`RunLogWriter` is one with a file.
+    """
+
+    def __init__(self, geometry: LogGeometry, *, block_steps: int = DEFAULT_BLOCK_STEPS) -> None:
         if not isinstance(geometry, LogGeometry):
             raise InputError(f"geometry must be a LogGeometry, got {type(geometry).__name__}")
         if not (isinstance(block_steps, int) and block_steps >= 1):
             raise InputError(f"block_steps must be an integer >= 1, got {block_steps!r}")
-        records = _check_metadata(metadata)
         self.geometry = geometry
         self._block_values = block_steps * (1 + len(STATE_FIELDS))
         self._buffer = array("d")  # t_s then the state fields, step after step
@@ -476,56 +487,22 @@ class RunLogWriter:
         self._last_ns = -1
         self._finished = False
         self._closed = False
-        self._partial: Path | None = None
-        self._file = self._sink = self._writer = None
+        self._targets: list[RunChannels] = []
+        self._sink: _Sink | None = None  # a file whose first failed write stops a block (RunLogWriter)
 
-        self._context = foxglove.Context()
-        # lz4: a third of the per-step cost of zstd for 40 % more bytes (benchmarks/bench_log_write.py)
-        options = MCAPWriteOptions(compression=MCAPCompression.Lz4, compression_threads=0)
-        versions = software_versions()
-        try:
-            with deferred():  # SDK calls write through Python (see auvmj.interrupts)
-                try:
-                    fd, self._partial = temporary_file(self.path)
-                except OSError as exc:
-                    raise output_error(self.path, exc, "the log") from None
-                self._file = os.fdopen(fd, "wb")
-                self._sink = _Sink(self._file)
-                self._writer = foxglove.open_mcap(self._sink, context=self._context, writer_options=options)
-                schema = FrameTransforms.get_schema()
-                self._tf = foxglove.Channel(
-                    TOPIC_TF, schema=schema, message_encoding="protobuf", context=self._context
-                )
-                self._state = foxglove.Channel(TOPIC_STATE, schema=state_json_schema(), context=self._context)
-                scene = SceneUpdateChannel(TOPIC_SCENE, context=self._context)
-                self._writer.write_metadata(META_LOG, self._log_record())
-                self._writer.write_metadata(META_VERSIONS, versions)
-                for name, record in records.items():
-                    self._writer.write_metadata(name, record)
-                scene.log(_scene_update(geometry), log_time=0)
-            self._check_writes()
-        except BaseException:
-            self._discard()
-            raise
-
-    def _log_record(self) -> dict[str, str]:
-        record = {
-            "format": LOG_FORMAT,
-            "time": "simulated time, integer ns from the start of the run",
-            "state_fields": ",".join(STATE_FIELDS),
-            "state_units": ",".join(STATE_UNITS[name] for name in STATE_FIELDS),
-            "frames": f"{FRAME_WORLD}>{FRAME_HULL}>{FRAME_PLANE}",
-            "topic.tf": TOPIC_TF,
-            "topic.scene": TOPIC_SCENE,
-            "topic.state": TOPIC_STATE,
-            **self.geometry.to_metadata(),
-        }
-        return dict(sorted(record.items()))
+    def add_channels(self, channels: RunChannels) -> None:
+        """Log every message from now on on ``channels`` too."""
+        self._targets.append(channels)
 
     @property
     def steps(self) -> int:
         """Control steps logged so far."""
         return self._steps + len(self._buffer) // (1 + len(STATE_FIELDS))
+
+    @property
+    def last_time_ns(self) -> int:
+        """Simulated time (ns) of the last message sent; -1 before the first."""
+        return self._last_ns
 
     def log_step(
         self,
@@ -549,16 +526,16 @@ class RunLogWriter:
         ``round(t_s * 1e9)`` ns; the state values are kept exactly.
         """
         if self._finished or self._closed:
-            raise RuntimeError("RunLogWriter.log_step() after finish() or after the log was closed")
+            raise RuntimeError(f"{type(self).__name__}.log_step() after finish() or after the log was closed")
         buffer = self._buffer
         buffer.extend((t_s, theta, theta_ref, q, delta_cmd, delta, error,
                        theta if theta_measured is None else theta_measured, q if q_measured is None else q_measured,
                        disturbance_Nm))
         if len(buffer) >= self._block_values:
-            self._flush()
+            self.flush()
 
-    def _flush(self) -> None:
-        """Encode the buffered steps and hand them to the MCAP writer."""
+    def flush(self) -> None:
+        """Encode the buffered steps and log them on every channel set."""
         if not self._buffer:
             return
         block = np.frombuffer(self._buffer, dtype=np.float64).reshape(-1, 1 + len(STATE_FIELDS)).copy()
@@ -585,16 +562,107 @@ class RunLogWriter:
         delta = state[:, STATE_FIELDS.index("delta")]
         transforms = encode_transforms(time_ns, theta, delta, self.geometry)
         states = encode_states(state)
-        log_tf, log_state, sink = self._tf.base.log, self._state.base.log, self._sink
+        sink = self._sink
         with deferred():  # a signal waits for the end of the block (tens of ms)
-            for ns, tf_msg, state_msg in zip(time_ns.tolist(), transforms, states):
-                log_tf(tf_msg, ns)
-                log_state(state_msg, ns)
-                if sink.error is not None:
-                    break
-        self._check_writes()
+            for channels in self._targets:
+                log_tf, log_state = channels.tf.base.log, channels.state.base.log
+                for ns, tf_msg, state_msg in zip(time_ns.tolist(), transforms, states):
+                    log_tf(tf_msg, ns)
+                    log_state(state_msg, ns)
+                    if sink is not None and sink.error is not None:
+                        break
         self._steps += len(states)
         self._last_ns = int(time_ns[-1])
+
+    def finish(self, metrics: Mapping[str, object]) -> None:
+        """Send the remaining steps; no more after this (``metrics`` are for a file, see RunLogWriter)."""
+        if self._finished or self._closed:
+            raise RuntimeError(f"{type(self).__name__}.finish() called twice or after the log was closed")
+        self.flush()
+        self._finished = True
+
+    def __enter__(self) -> RunMessages:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        self._closed = True
+        return False
+
+
+class RunLogWriter(RunMessages):
+    """Writes one run's MCAP log; use it as a context manager and call :meth:`finish` at the end.
+
+    >>> with RunLogWriter(path, geometry=geometry, metadata={"auvmj.run": {...}}) as log:
+    ...     for each control step: log.log_step(t, theta, theta_ref, q, delta_cmd, delta, error)
+    ...     log.finish(metrics.to_dict())
+
+    The constructor checks the path (:func:`check_log_path`; an existing file only with
+    ``overwrite``) and the metadata and opens its own temporary file beside PATH, so a bad path
+    fails before the simulation starts. See the module docstring for what each way out leaves.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        *,
+        geometry: LogGeometry,
+        metadata: Mapping[str, Mapping[str, str]],
+        block_steps: int = DEFAULT_BLOCK_STEPS,
+        overwrite: bool = False,
+    ) -> None:
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+        import foxglove
+
+        self.path = check_log_path(path, overwrite=overwrite)
+        super().__init__(geometry, block_steps=block_steps)
+        records = _check_metadata(metadata)
+        self._partial: Path | None = None
+        self._file = self._sink = self._writer = None
+
+        self._context = foxglove.Context()
+        # lz4: a third of the per-step cost of zstd for 40 % more bytes (benchmarks/bench_log_write.py)
+        options = MCAPWriteOptions(compression=MCAPCompression.Lz4, compression_threads=0)
+        versions = software_versions()
+        try:
+            with deferred():  # SDK calls write through Python (see auvmj.interrupts)
+                try:
+                    fd, self._partial = temporary_file(self.path)
+                except OSError as exc:
+                    raise output_error(self.path, exc, "the log") from None
+                self._file = os.fdopen(fd, "wb")
+                self._sink = _Sink(self._file)
+                self._writer = foxglove.open_mcap(self._sink, context=self._context, writer_options=options)
+                self._channels = RunChannels(self._context)
+                self.add_channels(self._channels)
+                self._writer.write_metadata(META_LOG, self._log_record())
+                self._writer.write_metadata(META_VERSIONS, versions)
+                for name, record in records.items():
+                    self._writer.write_metadata(name, record)
+                self._channels.log_scene(geometry, log_time=0)
+            self._check_writes()
+        except BaseException:
+            self._discard()
+            raise
+
+    def _log_record(self) -> dict[str, str]:
+        record = {
+            "format": LOG_FORMAT,
+            "time": "simulated time, integer ns from the start of the run",
+            "state_fields": ",".join(STATE_FIELDS),
+            "state_units": ",".join(STATE_UNITS[name] for name in STATE_FIELDS),
+            "frames": f"{FRAME_WORLD}>{FRAME_HULL}>{FRAME_PLANE}",
+            "topic.tf": TOPIC_TF,
+            "topic.scene": TOPIC_SCENE,
+            "topic.state": TOPIC_STATE,
+            **self.geometry.to_metadata(),
+        }
+        return dict(sorted(record.items()))
+
+    def flush(self) -> None:
+        """Encode the buffered steps and write them (and hand them to any other channels added)."""
+        super().flush()
+        self._check_writes()
 
     def _check_writes(self) -> None:
         """Raise the first failed write as an OutputError naming PATH (see :class:`_Sink`)."""
@@ -624,9 +692,8 @@ class RunLogWriter:
             return
         self._closed = True
         try:
+            self._channels.close()
             with deferred():
-                for channel in (self._tf, self._state):
-                    channel.close()
                 self._writer.close()
         except Exception:
             self._check_writes()  # the SDK's "write after a failed write" hides the real cause
@@ -668,7 +735,7 @@ class RunLogWriter:
             raise RuntimeError("RunLogWriter.finish() called twice or after the log was closed")
         record = _metrics_record(metrics)
         try:
-            self._flush()
+            self.flush()
             self._write_end(record, None)
             self._close()
             self._rename(self.path)
@@ -692,7 +759,7 @@ class RunLogWriter:
                 exc.add_note(f"auvmj: no incomplete run log kept: {target} exists and is not an auvmj log")
                 return None
             try:
-                self._flush()
+                self.flush()
             except OutputError:
                 raise
             except Exception as flush_exc:

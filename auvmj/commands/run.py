@@ -54,6 +54,16 @@ def register(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--log", default=None, metavar="PATH", help="write the run's MCAP log here (.mcap)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing file at --log")
+    live = parser.add_argument_group("live view (Foxglove or Lichtblick: Open connection, Foxglove WebSocket)")
+    live.add_argument("--live", action="store_true",
+                      help="stream the log's channels (/tf, /auv/scene, /auv/state) over WebSocket as the run goes")
+    live.add_argument("--host", default=None, metavar="HOST", help="address to listen on (default 127.0.0.1)")
+    live.add_argument("--port", type=int, default=None, metavar="PORT", help="port to listen on (default 8765; 0: any)")
+    live.add_argument("--realtime", type=float, default=None, metavar="FACTOR",
+                      help="pace the run at FACTOR x real time (default 1; 0: as fast as it goes)")
+    live.add_argument("--wait-for-client", action="store_true",
+                      help="start once a client has subscribed to /auv/state, and serve after the run until it "
+                           "disconnects, so it misses nothing")
     add_set_argument(parser)
     add_json_argument(parser)
 
@@ -153,6 +163,21 @@ def _check_flags(args: argparse.Namespace) -> None:
         from auvmj.runlog import check_log_path
 
         check_log_path(args.log, overwrite=args.overwrite, flag="--log")  # before any work
+    if not args.live:
+        given = [flag for flag, value in (("--host", args.host), ("--port", args.port), ("--realtime", args.realtime))
+                 if value is not None] + (["--wait-for-client"] if args.wait_for_client else [])
+        if given:
+            raise InputError(f"{', '.join(given)} {'applies' if len(given) == 1 else 'apply'} to the live view: "
+                             "add --live")
+    else:
+        from auvmj.live import check_port, check_realtime
+
+        if args.controller == "all":
+            raise InputError("--live streams one run: give one --controller ID with it, not all")
+        if args.realtime is not None:
+            check_realtime(args.realtime)
+        if args.port is not None:
+            check_port(args.port)
 
 
 def episode_of(scenario, args: argparse.Namespace):
@@ -174,8 +199,11 @@ def run(args: argparse.Namespace) -> int:
     scenario = scenario_from_arguments(args)
     config, model = episode_of(scenario, args)
     controller = config.controller
-    episode = run_episode(config, model=model, log_path=args.log, overwrite=args.overwrite,
-                          progress=progress_printer(NAME, quiet=args.json))
+    if args.live:
+        episode = run_live(args, config, model)
+    else:
+        episode = run_episode(config, model=model, log_path=args.log, overwrite=args.overwrite,
+                              progress=progress_printer(NAME, quiet=args.json))
     m = episode.metrics
     if args.json:
         print_json({
@@ -211,6 +239,35 @@ def run(args: argparse.Namespace) -> int:
     if episode.log_path is not None:
         print(f"log: {episode.log_path}")
     return 0
+
+
+def run_live(args: argparse.Namespace, config, model):
+    """The episode streamed to a WebSocket viewer as it runs (auvmj.live), paced at --realtime."""
+    import sys
+
+    from auvmj.live import DEFAULT_HOST, DEFAULT_PORT, LiveView
+    from auvmj.sim.episode import run_episode
+
+    host = DEFAULT_HOST if args.host is None else args.host
+    port = DEFAULT_PORT if args.port is None else args.port
+    realtime = 1.0 if args.realtime is None else args.realtime
+    with LiveView(host=host, port=port, realtime=realtime, wait_for_client=args.wait_for_client) as live:
+        pace = "as fast as it goes" if live.realtime == 0 else f"at {live.realtime:g} x real time"
+        print(f"auvmj {NAME}: live view on {live.url}, {pace} (Foxglove or Lichtblick: Open connection, "
+              "Foxglove WebSocket)", file=sys.stderr, flush=True)
+        if live.wait_for_client:
+            print(f"auvmj {NAME}: waiting for a client to subscribe to /auv/state (Ctrl-C stops)", file=sys.stderr,
+                  flush=True)
+            live.wait_for_subscriber()
+        episode = run_episode(config, model=model, log_path=args.log, overwrite=args.overwrite, live=live)
+        if live.wait_for_client and live.state_subscribers:
+            print(f"auvmj {NAME}: the run has ended; serving it until the viewer disconnects (Ctrl-C stops)",
+                  file=sys.stderr, flush=True)
+            try:
+                live.wait_until_unsubscribed()
+            except KeyboardInterrupt:  # the run is complete (and logged): leaving the viewer is no failure
+                pass
+    return episode
 
 
 ALL_COLUMNS = (

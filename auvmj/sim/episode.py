@@ -30,7 +30,7 @@ from auvmj.linear.metrics import (
     tracking_metrics,
 )
 from auvmj.scenario import DEFAULT_SCENARIO, Scenario
-from auvmj.runlog import LogGeometry, RunLogWriter, check_log_path
+from auvmj.runlog import LogGeometry, RunLogWriter, RunMessages, check_log_path
 from auvmj.linear.closed_loop import loop_stability
 from auvmj.sim.environment import Timing, check_mode, control_timing, default_control_rate_hz, make_environment, substeps
 from auvmj.sim.physics import HINGE_JOINT, PITCH_JOINT, RECORD_FIELDS, Recorder
@@ -304,12 +304,14 @@ class EpisodeRunner:
 
     def run(
         self, log_path: str | Path | None = None, *, overwrite: bool = False,
-        progress: Callable[[float], None] | None = None,
+        progress: Callable[[float], None] | None = None, live=None,
     ) -> Episode:
         """Run one episode; write its MCAP log to ``log_path`` if given (checked before the run starts;
         an existing file there is replaced only with ``overwrite``).
 
         ``progress(fraction)`` is called about every :data:`PROGRESS_STEPS` physics steps and at the end.
+        ``live``: an :class:`auvmj.live.LiveView` that streams the log's messages as the run goes and
+        paces it (with or without a log file).
         """
         config, model, env = self.config, self.model, self.env
         if log_path is not None:
@@ -331,6 +333,8 @@ class EpisodeRunner:
                 log_path, geometry=log_geometry(model.vehicle, physics.model.ptr), metadata=metadata,
                 overwrite=overwrite,
             )
+        elif live is not None:  # the log's messages without the file
+            log = RunMessages(log_geometry(model.vehicle, physics.model.ptr))
         with log if log is not None else contextlib.nullcontext():
             saturated = False
             controller.reset()
@@ -358,6 +362,10 @@ class EpisodeRunner:
                 observed["theta_measured"][k], observed["q_measured"][k] = theta_m, q_m
                 return theta_m, q_m, float(obs["pitch_reference"][0])
 
+            pace = None
+            if live is not None:
+                live.attach(log)
+                pace = live.pace
             try:
                 while not timestep.last():
                     obs = timestep.observation
@@ -368,6 +376,8 @@ class EpisodeRunner:
                         theta = observed["theta"][k]
                         log.log_step(k * period, theta, ref, observed["q"][k], u, float(obs["stern_plane_angle"][0]),
                                      ref - theta, theta_m, q_m, moment_at(k))
+                        if pace is not None:
+                            pace(k * period)
                     action[0] = u
                     timestep = env.step(action)
                     k += 1
@@ -454,9 +464,10 @@ def run_episode(
     log_path: str | Path | None = None,
     overwrite: bool = False,
     progress: Callable[[float], None] | None = None,
+    live=None,
 ) -> Episode:
     """Run one episode (see :class:`EpisodeRunner`); the log path is checked before anything is built."""
     check_mode(config.mode)
     if log_path is not None:
         check_log_path(log_path, overwrite=overwrite)
-    return EpisodeRunner(config, model=model).run(log_path, overwrite=overwrite, progress=progress)
+    return EpisodeRunner(config, model=model).run(log_path, overwrite=overwrite, progress=progress, live=live)

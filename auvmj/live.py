@@ -1,0 +1,179 @@
+"""The live view: a run's messages streamed to Foxglove or Lichtblick over WebSocket as it runs.
+
+``auvmj run --live`` starts foxglove-sdk's WebSocket server (subprotocol ``foxglove.sdk.v1``) on
+its own :class:`foxglove.Context`, with the run log's three channels (``/tf``, ``/auv/scene``,
+``/auv/state``, :class:`auvmj.runlog.RunChannels`), advertised from the start. The run's
+:class:`~auvmj.runlog.RunMessages` (the log writer's, or one without a file) encodes each block of
+control steps once and logs the same bytes on the log's channels and on these, so the stream and
+the log carry the same messages. The server has a context of its own because the SDK cannot send a
+message to one WebSocket client of a shared context (its ``sink_id`` is not the client's id), and
+``/auv/scene``, logged once at t = 0 in the file, is sent again whenever a client subscribes to it
+(on the live context only, so the file never gets a second copy; clients already subscribed get it
+again too, which redraws the same two entities).
+
+Pacing: the run is held back to ``realtime`` x real time (1: as it would happen; 0: as fast as it
+goes). The loop calls :meth:`LiveView.pace` after each control step; once the simulation is more
+than :data:`FRAME_S` ahead of the wall clock it sleeps until it is not and sends what it has, so
+messages go out in frames of about 1/60 s. Behind real time (or at 0) a frame goes out every
+:data:`FRAME_S` of wall time. Each client's queue holds :data:`BACKLOG_MESSAGES` messages; a client
+slower than that loses the oldest (a fast run at ``realtime 0`` can do this).
+
+``wait_for_client``: before the run, wait until a client has subscribed to ``/auv/state``; after it,
+keep serving until every client subscribed to ``/auv/state`` has unsubscribed or gone (the server
+drops what it has not sent when it stops), so a client misses nothing. Ctrl-C stops the wait.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+from auvmj.errors import InputError
+from auvmj.runlog import TOPIC_SCENE, TOPIC_STATE, RunChannels, RunMessages
+
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 8765
+SUBPROTOCOL = "foxglove.sdk.v1"
+FRAME_S = 1 / 60  # the stream goes out in frames of about this much wall time
+BACKLOG_MESSAGES = 1 << 16  # per client: 2 messages per control step, 32768 steps
+_POLL_S = 0.1  # how often a wait looks up from its condition (Ctrl-C is handled between looks)
+
+
+def check_realtime(factor: float, flag: str = "--realtime") -> float:
+    if not (isinstance(factor, (int, float)) and math.isfinite(factor) and factor >= 0.0):
+        raise InputError(f"{flag} must be a finite factor >= 0 (1: real time, 0: as fast as it goes), got {factor!r}")
+    return float(factor)
+
+
+def check_port(port: int, flag: str = "--port") -> int:
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise InputError(f"{flag} must be a TCP port in 0..65535 (0: any free one), got {port!r}")
+    return port
+
+
+def url(host: str, port: int) -> str:
+    """Where a viewer connects: ``ws://host:port`` (an IPv6 address in brackets)."""
+    return f"ws://[{host}]:{port}" if ":" in host else f"ws://{host}:{port}"
+
+
+class _Listener:
+    """The server's callbacks (on the server's thread): who is subscribed to ``/auv/state``, and the
+    scene for every new subscriber of ``/auv/scene``."""
+
+    def __init__(self, view: LiveView) -> None:
+        self.view = view
+
+    def on_subscribe(self, client, channel) -> None:
+        view = self.view
+        if channel.topic == TOPIC_STATE:
+            with view._changed:
+                view._state_clients.add(client.id)
+                view._changed.notify_all()
+        elif channel.topic == TOPIC_SCENE:
+            view._send_scene()
+
+    def on_unsubscribe(self, client, channel) -> None:  # also called when a client goes away
+        view = self.view
+        if channel.topic == TOPIC_STATE:
+            with view._changed:
+                view._state_clients.discard(client.id)
+                view._changed.notify_all()
+
+
+class LiveView:
+    """One run's WebSocket stream; a context manager that stops the server on the way out.
+
+    The port is bound when the view is made, before anything runs: a port in use is an
+    :class:`~auvmj.errors.InputError` naming it (``flags`` maps host and port to the flags typed).
+    """
+
+    def __init__(self, *, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, realtime: float = 1.0,
+                 wait_for_client: bool = False, flags: dict[str, str] | None = None) -> None:
+        import foxglove
+
+        flags = {"host": "--host", "port": "--port", "realtime": "--realtime", **(flags or {})}
+        self.realtime = check_realtime(realtime, flags["realtime"])
+        check_port(port, flags["port"])
+        if not isinstance(host, str) or not host:
+            raise InputError(f"{flags['host']} must be a host name or address to listen on, got {host!r}")
+        self.wait_for_client = bool(wait_for_client)
+        self._changed = threading.Condition()
+        self._state_clients: set[int] = set()
+        self._messages: RunMessages | None = None
+        self._context = foxglove.Context()
+        self.channels = RunChannels(self._context)
+        try:
+            self.server = foxglove.start_server(
+                name="auvmj", host=host, port=port, context=self._context, server_listener=_Listener(self),
+                message_backlog_size=BACKLOG_MESSAGES,
+            )
+        except RuntimeError as exc:  # FoxgloveError: Failed to bind port: Address already in use (os error 98)
+            cause = str(exc).removeprefix("FoxgloveError: ").removeprefix("Failed to bind port: ")
+            raise InputError(f"{flags['host']} {host} {flags['port']} {port}: cannot listen there: {cause}") from None
+        self.host = host
+        self.port = self.server.port
+        self.url = url(host, self.port)
+        self._start = 0.0
+        self._next_frame = 0.0
+
+    # --- clients -------------------------------------------------------------------------------
+
+    @property
+    def state_subscribers(self) -> int:
+        """Clients subscribed to ``/auv/state`` now."""
+        with self._changed:
+            return len(self._state_clients)
+
+    def _wait(self, done) -> None:
+        with self._changed:
+            while not done():
+                self._changed.wait(_POLL_S)
+
+    def wait_for_subscriber(self) -> None:
+        """Block until a client has subscribed to ``/auv/state`` (Ctrl-C stops the wait)."""
+        self._wait(lambda: self._state_clients)
+
+    def wait_until_unsubscribed(self) -> None:
+        """Block until no client is subscribed to ``/auv/state`` (Ctrl-C stops the wait)."""
+        self._wait(lambda: not self._state_clients)
+
+    def _send_scene(self) -> None:
+        messages = self._messages
+        if messages is not None:
+            self.channels.log_scene(messages.geometry, log_time=max(messages.last_time_ns, 0))
+
+    # --- the run ---------------------------------------------------------------------------------
+
+    def attach(self, messages: RunMessages) -> None:
+        """Stream the run of ``messages`` from now on (the clock of the pacing starts here)."""
+        self._messages = messages
+        messages.add_channels(self.channels)
+        self._send_scene()  # to whoever subscribed to the scene before the run
+        self._start = time.monotonic()
+        self._next_frame = self._start + FRAME_S
+
+    def pace(self, t_s: float) -> None:
+        """After the control step at simulated time ``t_s`` (s): hold the run to ``realtime`` x real
+        time and send the messages so far, a frame at a time."""
+        now = time.monotonic()
+        if self.realtime > 0.0:
+            ahead = self._start + t_s / self.realtime - now
+            if ahead > FRAME_S:
+                time.sleep(ahead)
+                self._messages.flush()
+                self._next_frame = time.monotonic() + FRAME_S
+                return
+        if now >= self._next_frame:
+            self._messages.flush()
+            self._next_frame = now + FRAME_S
+
+    def stop(self) -> None:
+        self.server.stop()
+
+    def __enter__(self) -> LiveView:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        self.stop()
+        return False
