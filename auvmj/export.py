@@ -2,7 +2,7 @@
 
 What is written is exactly what :class:`controllers.discrete.DiscreteController` runs in the vehicle
 loop (``tests/test_tuning_physical.py`` re-implements the documented equations from the file alone
-and reproduces ``DiscreteController.step`` bit for bit, saturated or not):
+and reproduces ``DiscreteController.step`` to 1e-12, saturated or not; the sums' order differs):
 
 - sample time T = 1 / control rate (s); zero-order hold of the command between samples;
 - the continuous law (a proper realisation; the PD's derivative filtered, N = 20) discretised by

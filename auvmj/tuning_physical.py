@@ -391,15 +391,16 @@ def tune_physical(
 
     build(0.5 * (lows + highs))  # the recipe's own refusals, before any run
     best: dict[str, object] = {"cost": math.inf}
+    to_gains, search_box = search_space(lows, highs)
 
-    def costs(xs: np.ndarray) -> np.ndarray:
-        xs = np.atleast_2d(np.asarray(xs, float).T).reshape(-1, len(recipe.free))  # scipy: (free, S)
-        controllers = [build(np.clip(x, lows, highs)) for x in xs]
-        out = objective.evaluate(controllers)
+    def costs(us: np.ndarray) -> np.ndarray:
+        us = np.atleast_2d(np.asarray(us, float).T).reshape(-1, len(recipe.free))  # scipy: (free, S)
+        xs = [np.clip(to_gains(u), lows, highs) for u in us]
+        out = objective.evaluate([build(x) for x in xs])
         values = np.array([o.cost for o in out])
         k = int(np.argmin(values))
         if values[k] < best["cost"]:
-            best.update(cost=float(values[k]), x=np.clip(xs[k], lows, highs), outcome=out[k])
+            best.update(cost=float(values[k]), x=xs[k], outcome=out[k])
         return values
 
     generation = [0]
@@ -412,7 +413,7 @@ def tune_physical(
     start = time.perf_counter()
     before = (objective.batches, objective.episodes)
     differential_evolution(
-        costs, list(zip(lows, highs)), seed=seed, maxiter=maxiter, popsize=popsize, tol=tol,
+        costs, search_box, seed=seed, maxiter=maxiter, popsize=popsize, tol=tol,
         mutation=(0.5, 1.0), recombination=0.7, polish=False, vectorized=True, updating="deferred",
         callback=callback,
     )
@@ -436,6 +437,22 @@ def tune_physical(
         batches=objective.batches - before[0], episodes=objective.episodes - before[1], seconds=seconds,
         feasible=feasible, reason=reason, notes=tuple(notes),
     )
+
+
+def search_space(lows: np.ndarray, highs: np.ndarray):
+    """(to_gains, box): the space differential evolution searches. A gain whose bounds keep one sign and
+    span more than a decade is searched on log |gain| (PD-I's K_i in [0.01, 10]: the paper's 0.1 and
+    the designs that meet an overshoot limit on the real servo lie in the box's lowest 1 %, which a
+    linear search's initial population hardly samples); the others on the gain itself. Same box."""
+    logged = (lows * highs > 0) & (np.maximum(np.abs(lows), np.abs(highs)) > 10 * np.minimum(np.abs(lows), np.abs(highs)))
+    sign = np.sign(lows)
+    box = [(math.log(abs(lo)), math.log(abs(hi))) if g else (lo, hi) for lo, hi, g in zip(lows, highs, logged)]
+    box = [(min(a, b), max(a, b)) for a, b in box]
+
+    def to_gains(u: np.ndarray) -> np.ndarray:
+        return np.where(logged, sign * np.exp(np.where(logged, u, 0.0)), u)
+
+    return to_gains, box
 
 
 def nominal_vehicles(plant: PitchPlant, mode: str) -> list[Vehicle]:

@@ -216,3 +216,31 @@ def test_the_export_alone_reproduces_the_controller_the_loop_runs(cid, realistic
 def test_bad_input_is_one_line_and_exit_2(args, expected, capsys):
     assert cli.main(["tune", *args]) == 2
     assert expected in one_error_line(capsys.readouterr().err, "tune")
+
+
+def test_robust_tuning_from_the_cli_reports_every_design_on_the_campaigns_vehicles(tmp_path, capsys):
+    path = tmp_path / "robust.toml"
+    path.write_text(CAMPAIGN.replace("samples = 2", "samples = 1"))
+    argv = ["tune", "--on", "realistic", "--controller", "pd_i", "--robust", str(path), "--robust-stat", "worst",
+            "--max-overshoot", "5", "--popsize", "5", "--maxiter", "5", "--duration", "5", "--json"]
+    assert cli.main(argv) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["robust"]["stat"] == "worst" and len(payload["robust"]["vehicles"]) == 2
+    (row,) = payload["controllers"]
+    for name in ("tuned", "linear", "paper"):
+        robust = row["physical"][name]["robust"]
+        assert robust["itae"] == max(robust["itae_per_vehicle"]) and len(robust["itae_per_vehicle"]) == 2
+    tuned = row["physical"]["tuned"]["robust"]
+    assert row["objective"] == pytest.approx(tuned["itae"], rel=1e-12)  # what was minimised: the worst ITAE
+    assert tuned["worst_overshoot_pct"] <= 5.0  # the constraint holds on every vehicle
+
+
+def test_one_signed_gains_spanning_decades_are_searched_on_their_log_within_the_same_box():
+    from auvmj.tuning_physical import search_space
+
+    lows, highs = np.array([0.01, -300.0, -5.0]), np.array([10.0, -0.01, 5.0])
+    to_gains, box = search_space(lows, highs)
+    corners = np.array([[b[0] for b in box], [b[1] for b in box]])
+    gains = np.array([to_gains(u) for u in corners])
+    np.testing.assert_allclose(np.sort(gains, axis=0), np.vstack([lows, highs]), rtol=1e-12)
+    assert box[2] == (-5.0, 5.0)  # a gain that may change sign stays linear
