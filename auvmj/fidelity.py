@@ -63,6 +63,7 @@ class FidelityRow:
     effects: dict[str, dict[str, float | None]] = field(default_factory=dict)  # see effect_shares()
     predicted: StepMetrics | None = None  # realistic: the sampled-data linear prediction (auvmj.linear.sampled)
     signals: dict[str, np.ndarray] = field(default_factory=dict, repr=False)  # the physical run, per physics step
+    controller: Controller | None = field(default=None, repr=False)  # None: the built-in of ``id``
 
     def to_json(self) -> dict:
         keep = COMPARED + ("rise_time_s", "peak_time_s", "itae", "peak_deflection", "settled", "final_value")
@@ -163,7 +164,7 @@ def run_fidelity(
     *,
     amplitude_rad: float = DEFAULT_AMPLITUDE_RAD,
     modes: Sequence[str] = MODES,
-    controller_ids: Sequence[str] = CONTROLLER_IDS,
+    controller_ids: Sequence[str | Controller] = CONTROLLER_IDS,
     duration_s: float = DEFAULT_DURATION_S,
     log_dir: str | Path | None = "logs",
     realistic_rate_hz: float = REALISTIC_CONTROL_RATE_HZ,
@@ -174,7 +175,8 @@ def run_fidelity(
     names: Mapping[str, str] | None = None,
 ) -> list[FidelityRow]:
     """Every run the report needs, on ``engine`` (all of them in one batch by default), for each
-    controller of ``controller_ids`` (a repeated id runs once) in each mode of ``modes``.
+    controller of ``controller_ids`` (ids or :class:`Controller` objects, e.g. a user's; a repeated
+    id runs once) in each mode of ``modes``.
 
     Everything is checked before the first run: the modes, and every episode the study will run (the
     attribution runs too) with :func:`~auvmj.sim.episode.check_episode`; ``names`` maps the parameter
@@ -186,7 +188,8 @@ def run_fidelity(
         check_mode(mode)
     check_engine(engine)
     modes = tuple(dict.fromkeys(modes))
-    controllers: list[Controller] = [make(cid) for cid in dict.fromkeys(controller_ids)]
+    built = [make(c) if isinstance(c, str) else c for c in controller_ids]
+    controllers: list[Controller] = list({c.id: c for c in reversed(built)}.values())[::-1]  # first of each id
     needed = set(modes) | ({"ideal", "realistic"} if attribute and "realistic" in modes else set())
     models = {mode: build_model(mode=mode) for mode in sorted(needed)}
     # One list of runs: the reported one per (mode, controller), then what the attribution needs.
@@ -233,7 +236,7 @@ def run_fidelity(
                 id=c.id, mode=mode, linear=linear, physical=ep.metrics, delta=delta,
                 within_tolerance=within_tolerance(linear, delta) if mode == "ideal" else None,
                 control_rate_hz=ep.control_rate_hz, saturated=ep.saturated, log_path=ep.log_path,
-                signals=ep.signals,
+                signals=ep.signals, controller=c,
             )
             if mode == "realistic":
                 row.predicted = predict(c, realistic_rate_hz, True)
@@ -351,8 +354,9 @@ def plot_fidelity(rows: list[FidelityRow], path: str | Path, amplitude_rad: floa
     n = 3001
     dt = window_s / (n - 1)
     t = np.arange(n) * dt
+    given = {r.id: r.controller for r in rows if r.controller is not None}
     for (ax_theta, ax_delta), cid in zip(axes, ids):
-        c = make(cid)
+        c = given.get(cid) or make(cid)
         loop = close_loop(PAPER_PLANT, c)
         theta_lin = deg * amplitude_rad * tf_step(loop.theta_num, loop.den, dt, n)
         ax_theta.plot(t, theta_lin, "k--", lw=1.2, label="linear G(s)")

@@ -216,23 +216,24 @@ def compare(linear: Margins, physical: Margins, mode: str) -> tuple[dict, bool |
     return delta, (bool(ok) if mode == "ideal" else None), not_judged
 
 
-def run_margins(controller_ids: Sequence[str], mode: str = "ideal", *, amplitude_rad: float = DEFAULT_INJECTION_RAD,
+def run_margins(controller_ids: Sequence, mode: str = "ideal", *, amplitude_rad: float = DEFAULT_INJECTION_RAD,
                 model=None, threads: int | None = None) -> list[MarginsRow]:
-    """Linear and measured margins of each controller (the paper's gains) in ``mode``."""
+    """Linear and measured margins of each controller in ``mode``: built-in ids (the paper's gains)
+    or :class:`~controllers.Controller` objects (a user's linear controller)."""
     from auvmj.calibration import build_model
     from auvmj.linear.loop import margins_from_response
     from controllers import make
 
     check_mode(mode)
     model = build_model(mode=mode) if model is None else model
-    ctrls = [make(cid) for cid in controller_ids]
+    ctrls = [make(cid) if isinstance(cid, str) else cid for cid in controller_ids]
     loops = [mode_loop(c, mode, model) for c in ctrls]
     lin = [linear_margins(L) for L in loops]
     omegas = [injection_frequencies(m, L.dt) for m, L in zip(lin, loops)]
     sigmas = [closed_loop_decay_rate(L) for L in loops]
     meas = measure_loop(ctrls, mode, model, omegas, amplitude_rad=amplitude_rad, decay_rates=sigmas, threads=threads)
     rows = []
-    for cid, L, lm, me in zip(controller_ids, loops, lin, meas):
+    for cid, L, lm, me in zip([c.id for c in ctrls], loops, lin, meas):
         pm = margins_from_response(me.omega, me.response)
         reasons = dict(pm.reasons or {})
         reasons["disk_margin"] = "python-control's disk_margins takes no measured response; vector_margin instead"

@@ -11,11 +11,12 @@ names; every key optional, the defaults reproduce ``auvmj run`` without a scenar
     seed = 0                     # every random element (sensor noise, random moment, wave phases)
     transient_s = 2.0            # tracking and actuator metrics use t >= transient_s
 
-    [controller]                 # id: pd_i | i_pd | i_1st | i_2nd | pd (or --controller)
-    id = "i_1st"
-    anti_windup = true
+    [controller]                 # id: pd_i | i_pd | i_1st | i_2nd | pd (or --controller), or
+    id = "i_1st"                 # tf (with num, den), package.module:Class, path/to/file.py:Class
+    anti_windup = true           # (a relative path is found beside the scenario; controllers.resolve)
     [controller.params]          # gain overrides, like --set
     K_i = -92.5
+                                 # id = "tf": num = [...], den = [...], C(s) highest power first
 
     [reference]                  # kind and its own keys only:
     kind = "step"                # step: amplitude_deg (1.0), time_s (0.0)
@@ -212,17 +213,20 @@ def _key(check, doc: str, default: Any = None) -> Any:
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    id: str | None = None  # None: to be given by --controller
+    id: str | None = None  # None: to be given by --controller; a reference of controllers.resolve (files absolute)
     anti_windup: bool = True
     params: tuple[tuple[str, float], ...] = ()  # (name, value), sorted by name
+    num: tuple[float, ...] | None = None  # id = "tf": C(s) = num / den, highest power of s first
+    den: tuple[float, ...] | None = None
 
     def make(self):
-        """The controller, with the paper's gains overridden by ``params``."""
-        from controllers import make
+        """The controller, its defaults (the paper's gains) overridden by ``params``."""
+        from controllers import resolve
 
         if self.id is None:
             raise InputError("the scenario names no controller: give [controller] id = \"...\" or --controller ID")
-        return make(self.id, **dict(self.params))
+        polynomials = {k: v for k, v in (("num", self.num), ("den", self.den)) if v is not None}
+        return resolve.make(self.id, {**dict(self.params), **polynomials})
 
 
 @dataclass(frozen=True)
@@ -342,6 +346,9 @@ class Scenario:
                 out[name] = getattr(self, name)
         c = self.controller
         out["controller"] = {**({"id": c.id} if c.id is not None else {}), "anti_windup": c.anti_windup}
+        for name in ("num", "den"):
+            if getattr(c, name) is not None:
+                out["controller"][name] = list(getattr(c, name))
         if c.params:
             out["controller"]["params"] = dict(c.params)
         out["reference"] = {k: list(v) if isinstance(v, tuple) else v for k, v in self.reference.keys().items()}
@@ -437,19 +444,42 @@ def _simple(cls, data: Any, source: str, name: str, base):  # a table of checked
     return dataclasses.replace(base, **_checked_fields(cls, table, source, f"{name}."))
 
 
-def _controller(data: Any, source: str, base: ControllerSpec) -> ControllerSpec:
-    from controllers import CONTROLLER_IDS, make
+CONTROLLER_KEYS = ("id", "anti_windup", "params", "num", "den")
+
+
+def _polynomial(value: Any) -> tuple[float, ...]:
+    if not isinstance(value, list) or not value:
+        raise _Invalid("must be a non-empty list of numbers (highest power of s first)")
+    return tuple(finite(v) for v in value)
+
+
+def _controller(data: Any, source: str, base: ControllerSpec, base_dir: Path | None = None) -> ControllerSpec:
+    from controllers import resolve
 
     table = dict(_table(source, "controller", data))
-    unknown = sorted(set(table) - {"id", "anti_windup", "params"})
+    unknown = sorted(set(table) - set(CONTROLLER_KEYS))
     if unknown:
-        raise _fail(source, f"controller.{unknown[0]}", table[unknown[0]], "unknown key; the keys here are id, anti_windup, params")
+        raise _fail(source, f"controller.{unknown[0]}", table[unknown[0]],
+                    f"unknown key; the keys here are {', '.join(CONTROLLER_KEYS)}")
     cid = base.id
+    polynomials = {"num": base.num, "den": base.den}
     if "id" in table:
         cid = table["id"]
-        if not isinstance(cid, str) or cid not in CONTROLLER_IDS:
-            raise _fail(source, "controller.id", cid,
-                        f"unknown controller id {cid!r}; expected one of {', '.join(CONTROLLER_IDS)}")
+        try:
+            cid = resolve.canonical(cid, base_dir)
+            resolve.controller_class(cid)  # imported now: a bad file is refused where it is named
+        except InputError as exc:
+            raise InputError(f"{source}: controller.id: {exc}") from None
+        if cid != base.id:
+            polynomials = {"num": None, "den": None}
+    for name in ("num", "den"):
+        if name in table:
+            if cid != resolve.TF_ID:
+                raise _fail(source, f"controller.{name}", table[name], "is for id = \"tf\" (C(s) from its polynomials)")
+            try:
+                polynomials[name] = _polynomial(table[name])
+            except _Invalid as exc:
+                raise _fail(source, f"controller.{name}", table[name], str(exc)) from None
     anti_windup = base.anti_windup
     if "anti_windup" in table:
         try:
@@ -465,11 +495,13 @@ def _controller(data: Any, source: str, base: ControllerSpec) -> ControllerSpec:
                 params[name] = finite(value)
             except _Invalid as exc:
                 raise _fail(source, f"controller.params.{name}", value, str(exc)) from None
+    spec = ControllerSpec(id=cid, anti_windup=anti_windup, params=tuple(sorted(params.items())), **polynomials)
+    if cid is not None and (params or cid == resolve.TF_ID):
         try:
-            make(cid, **params)
+            spec.make()
         except InputError as exc:
-            raise InputError(f"{source}: controller.params: {exc}") from None
-    return ControllerSpec(id=cid, anti_windup=anti_windup, params=tuple(sorted(params.items())))
+            raise InputError(f"{source}: controller.id = {cid!r}: {exc}") from None
+    return spec
 
 
 REFERENCE_CHECKS = {
@@ -585,7 +617,7 @@ def from_dict(data: dict[str, Any], *, source: str = "scenario", base: Scenario 
         if name in top:
             continue
         if name == "controller":
-            changes[name] = _controller(value, source, base.controller)
+            changes[name] = _controller(value, source, base.controller, base_dir)
         elif name == "reference":
             changes[name] = _reference(value, source, base.reference, base_dir)
         elif name in TABLES:
@@ -634,6 +666,8 @@ def with_overrides(
     s: Scenario,
     *,
     controller: str | None = None,
+    tf_num: list[float] | None = None,
+    tf_den: list[float] | None = None,
     sets: dict[str, dict[str, float]] | None = None,
     anti_windup: bool | None = None,
     amplitude_deg: float | None = None,
@@ -646,8 +680,10 @@ def with_overrides(
 ) -> Scenario:
     """Flags given beside a scenario, applied onto it (each None: not given).
 
-    ``controller`` replaces the whole [controller] table when it names another controller; gains
-    written in the scenario for the old one are then an error, not silently dropped. ``sets`` (from
+    ``controller`` (any reference of :mod:`controllers.resolve`; a file relative to the working
+    directory) replaces the whole [controller] table when it names another controller; gains
+    written in the scenario for the old one are then an error, not silently dropped. ``tf_num`` and
+    ``tf_den`` (``--tf-num``, ``--tf-den``) are the polynomials of ``tf``. ``sets`` (from
     ``--set ID.NAME=VALUE``) must all be for the run's controller. ``amplitude_deg`` and ``step_time_s``
     apply only to a step reference.
     """
@@ -658,6 +694,13 @@ def with_overrides(
         if value is not None:
             table[name] = value
     cspec = s.controller
+    if controller is not None:
+        from controllers import resolve
+
+        try:
+            controller = resolve.canonical(controller)
+        except InputError as exc:
+            raise InputError(f"--controller = {controller!r}: {exc}") from None
     if controller is not None and controller != cspec.id:
         if cspec.params:
             raise InputError(
@@ -670,9 +713,12 @@ def with_overrides(
         ctable["id"] = controller
     if anti_windup is not None:
         ctable["anti_windup"] = anti_windup
+    for name, value in (("num", tf_num), ("den", tf_den)):
+        if value is not None:
+            ctable[name] = [float(v) for v in value]
+    run_id = controller if controller is not None else cspec.id
     for cid, params in (sets or {}).items():
-        run_id = controller if controller is not None else cspec.id
-        if cid != run_id:
+        if cid != run_id and not _same_class(cid, run_id):
             raise InputError(f"--set names {cid!r} but the run is of {run_id!r}")
         ctable["params"] = dict(params)
     if ctable:
@@ -699,6 +745,18 @@ def with_overrides(
         raise InputError(text.removeprefix("flags: ")) from None
 
 
+def _same_class(a: str, b: str | None) -> bool:
+    """Whether two references name one class (``--set LeadLag.K=...`` for ``file.py:LeadLag``)."""
+    from controllers import resolve
+
+    if b is None:
+        return False
+    try:
+        return a == resolve.controller_class(b).id
+    except InputError:
+        return False
+
+
 # The flag that sets each key, for error messages about flags.
 FLAG_NAMES = {
     "duration_s": "--duration",
@@ -706,6 +764,8 @@ FLAG_NAMES = {
     "control_rate_hz": "--control-rate",
     "seed": "--seed",
     "controller.id": "--controller",
+    "controller.num": "--tf-num",
+    "controller.den": "--tf-den",
     "reference.amplitude_deg": "--amplitude-deg",
     "reference.time_s": "--step-time",
     "transient_s": "--transient",

@@ -66,30 +66,50 @@ def unity_feedback_state_space(num, den) -> StateSpace:
     )
 
 
-class Controller(ABC):
-    """Base of the five controllers. Subclasses are frozen dataclasses whose fields are the gains."""
+class _ClassName:
+    """A class attribute that reads as the name of the class it is looked up on (the default id and
+    title of a user's controller class that does not set its own)."""
 
-    id: ClassVar[str]
-    title: ClassVar[str]
-    source: ClassVar[str]  # where the structure and the default gains come from
+    def __get__(self, obj, cls) -> str:
+        return cls.__name__
+
+
+def _fields(controller) -> tuple[dataclasses.Field, ...]:
+    return dataclasses.fields(controller) if dataclasses.is_dataclass(controller) else ()
+
+
+class Controller(ABC):
+    """Base of every controller. The five built-in ones and a user's linear controllers are frozen
+    dataclasses whose fields are the gains (see :mod:`controllers.resolve` for a user's own class).
+
+    ``tunable`` names the gains ``auvmj tune`` may choose and their search ranges,
+    ``{"K": (-300.0, -0.01)}``; the other gains keep their defaults.
+    """
+
+    id: ClassVar[str] = _ClassName()  # the built-in ones set theirs (pd_i, ...); a user's class: its name
+    title: ClassVar[str] = _ClassName()
+    source: ClassVar[str] = "user-defined"  # where the structure and the default gains come from
     integral: ClassVar[bool] = True  # has integral action (so anti-windup applies)
+    linear: ClassVar[bool] = True  # a linear law (two_dof, state_space); False: a Python law (controllers.law)
+    tunable: ClassVar[dict[str, tuple[float, float]]] = {}
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
+        for f in _fields(self):
             value = getattr(self, f.name)
             if value is None and f.default is None:
                 continue
             object.__setattr__(self, f.name, require_finite(f"{self.id}.{f.name}", value))
 
     def params(self) -> dict[str, float]:
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        return {f.name: getattr(self, f.name) for f in _fields(self)}
 
     def replace(self, **changes: float) -> Controller:
-        unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(self)})
+        names = [f.name for f in _fields(self)]
+        unknown = sorted(set(changes) - set(names))
         if unknown:
-            names = ", ".join(f.name for f in dataclasses.fields(self))
-            raise InputError(f"{self.id} has no parameter {unknown[0]!r}; its parameters are {names}")
-        return dataclasses.replace(self, **changes)
+            listed = f"its parameters are {', '.join(names)}" if names else "it has no parameters (not a dataclass)"
+            raise InputError(f"{self.id} has no parameter {unknown[0]!r}; {listed}")
+        return dataclasses.replace(self, **changes) if changes else self
 
     @abstractmethod
     def two_dof(self) -> TwoDof:
@@ -124,7 +144,7 @@ class Controller(ABC):
 
     def describe(self) -> str:
         gains = ", ".join(f"{k} = {v:.6g}" for k, v in self.params().items() if v is not None)
-        return f"{self.title} ({gains})"
+        return f"{self.title} ({gains})" if gains else self.title
 
 
 class UnityFeedbackController(Controller):

@@ -115,7 +115,7 @@ def test_the_defaults_are_todays_run():
         ("colour = 1", "colour = 1: unknown key"),
         ("[weather]\nrain = 1", "weather = {'rain': 1}: unknown table"),
         ("controller = 3", "controller = 3: must be a table"),
-        ('[controller]\nid = "lqr"', "controller.id = 'lqr': unknown controller id 'lqr'; expected one of"),
+        ('[controller]\nid = "lqr"', "controller.id: unknown controller id 'lqr'; expected a built-in id"),
         ("[controller]\nanti_windup = 1", "controller.anti_windup = 1: must be true or false"),
         ('[controller]\nid = "pd"\ngain = 1', "controller.gain = 1: unknown key"),
         ('[controller]\nid = "pd"\n[controller.params]\nK_x = 1.0', "pd has no parameter 'K_x'"),

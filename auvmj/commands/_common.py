@@ -1,4 +1,4 @@
-"""Arguments shared by several commands: the plant, gain overrides, controller ids, JSON output."""
+"""Arguments shared by several commands: the plant, gain overrides, controllers, JSON output."""
 
 from __future__ import annotations
 
@@ -55,21 +55,72 @@ def add_set_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def parse_sets(items: list[str]) -> dict[str, dict[str, float]]:
+def parse_sets(items: list[str], *, builtin_only: bool = False) -> dict[str, dict[str, float]]:
+    """``--set ID.NAME=VALUE`` by controller id (a built-in id, or the id of a user's class: its name;
+    ``builtin_only`` for the commands that run the five built-in controllers alone)."""
     from controllers import CONTROLLER_IDS, make
 
     out: dict[str, dict[str, float]] = {}
     for item in items:
         key, sep, value = item.partition("=")
-        cid, dot, name = key.partition(".")
-        if not sep or not dot or not name:
+        cid, dot, name = key.rpartition(".")[0], key.rpartition(".")[1], key.rpartition(".")[2]
+        if not sep or not dot or not name or not cid:
             raise InputError(f"--set expects ID.NAME=VALUE, got {item!r}")
-        if cid not in CONTROLLER_IDS:
+        if builtin_only and cid not in CONTROLLER_IDS:
             known = ", ".join(CONTROLLER_IDS)
             raise InputError(f"--set {item!r}: unknown controller id {cid!r}; expected one of {known}")
         out.setdefault(cid, {})[name] = require_finite(f"--set {key}", value)
     for cid, params in out.items():
-        make(cid, **params)  # validates the names now, with a clear message
+        if cid in CONTROLLER_IDS:
+            make(cid, **params)  # validates the names now, with a clear message (a user's: when it is built)
+    return out
+
+
+CONTROLLER_HELP = ("pd_i, i_pd, i_1st, i_2nd, pd; tf (with --tf-num, --tf-den); package.module:Class or "
+                   "path/to/file.py:Class (a controllers.Controller subclass, see examples/)")
+
+
+def add_tf_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--tf-num", type=str, nargs="+", default=None, metavar="N",
+                        help="--controller tf: numerator of C(s), highest power of s first")
+    parser.add_argument("--tf-den", type=str, nargs="+", default=None, metavar="D",
+                        help="--controller tf: denominator of C(s), highest power of s first")
+
+
+def tf_polynomials(args: argparse.Namespace) -> dict[str, list[float]]:
+    """``--tf-num``/``--tf-den`` as numbers (those given), each value checked."""
+    out = {}
+    for name, flag in (("num", "--tf-num"), ("den", "--tf-den")):
+        values = getattr(args, f"tf_{name}", None)
+        if values is not None:
+            out[name] = [require_finite(flag, v) for v in values]
+    return out
+
+
+def controllers_from_arguments(refs: list[str], args: argparse.Namespace, *, flag: str = "--controller",
+                               linear: bool = False, command: str = "") -> list:
+    """The controllers ``refs`` name (controllers.resolve), with ``--set`` and, for ``tf``,
+    ``--tf-num/--tf-den`` applied; with ``linear``, a Python law is refused (``command`` compares
+    against or searches a linear law)."""
+    from controllers import resolve
+
+    polynomials = tf_polynomials(args)
+    if polynomials and resolve.TF_ID not in refs:
+        raise InputError(f"--tf-num and --tf-den are for {flag} tf, which is not given")
+    sets = parse_sets(getattr(args, "set", []) or [])
+    out = []
+    for ref in refs:
+        try:
+            cls = resolve.controller_class(ref)
+            params = {**sets.get(ref, {}), **sets.get(cls.id, {}), **(polynomials if ref == resolve.TF_ID else {})}
+            controller = resolve.make(ref, params)
+        except InputError as exc:
+            text = str(exc)
+            raise InputError(text if text.startswith("controller ") else f"{flag} {ref}: {text}") from None
+        if linear and not controller.linear:
+            raise InputError(f"{flag} {ref}: {controller.id} is a Python law (no linear law); auvmj {command} "
+                             "compares against a linear law: use auvmj run or a campaign for it")
+        out.append(controller)
     return out
 
 

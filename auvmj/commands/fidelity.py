@@ -6,14 +6,16 @@ import argparse
 import sys
 
 from auvmj.commands._common import (
+    CONTROLLER_HELP,
     add_engine_arguments,
     add_json_argument,
+    add_tf_arguments,
+    controllers_from_arguments,
     engine_options,
     print_json,
     progress_printer,
     step_from_degrees,
 )
-from auvmj.errors import InputError
 
 NAME = "fidelity"
 HELP = "run all five controllers on the MuJoCo hull and compare with the linear model (exit 1 if out of tolerance)"
@@ -24,8 +26,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", choices=("ideal", "realistic", "both"), default="both", help="default both")
     parser.add_argument(
         "--controller", action="append", default=None, metavar="ID",
-        help="only these (repeatable, in the order given; a repeated id runs once)",
+        help=f"only these (repeatable, in the order given; a repeated id runs once): {CONTROLLER_HELP}",
     )
+    add_tf_arguments(parser)
     parser.add_argument("--duration", type=float, default=15.0, metavar="S", help="episode length (s, default 15)")
     parser.add_argument("--log-dir", default="logs", metavar="DIR", help="where the MCAP logs go (default logs/)")
     parser.add_argument("--no-logs", action="store_true", help="write no MCAP logs")
@@ -39,10 +42,8 @@ def run(args: argparse.Namespace) -> int:
     from controllers import CONTROLLER_IDS
 
     amplitude = step_from_degrees("--amplitude-deg", args.amplitude_deg)
-    ids = list(dict.fromkeys(args.controller or CONTROLLER_IDS))
-    for cid in ids:
-        if cid not in CONTROLLER_IDS:
-            raise InputError(f"--controller: unknown controller id {cid!r}; expected one of {', '.join(CONTROLLER_IDS)}")
+    refs = list(dict.fromkeys(args.controller or CONTROLLER_IDS))
+    ids = controllers_from_arguments(refs, args, linear=True, command=NAME)
     modes = ("ideal", "realistic") if args.mode == "both" else (args.mode,)
     from auvmj.outputs import check_output_dir, check_output_file
 

@@ -6,7 +6,13 @@ import argparse
 import math
 import sys
 
-from auvmj.commands._common import add_json_argument, print_json
+from auvmj.commands._common import (
+    CONTROLLER_HELP,
+    add_json_argument,
+    add_tf_arguments,
+    controllers_from_arguments,
+    print_json,
+)
 from auvmj.errors import InputError
 
 NAME = "margins"
@@ -18,7 +24,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     from auvmj.defaults import DEFAULT_INJECTION_RAD
 
     parser.add_argument("--mode", choices=("ideal", "realistic"), default="ideal", help="default ideal")
-    parser.add_argument("--controller", action="append", default=None, metavar="ID", help="only these (repeatable)")
+    parser.add_argument("--controller", action="append", default=None, metavar="ID",
+                        help=f"only these (repeatable): {CONTROLLER_HELP}")
+    add_tf_arguments(parser)
     parser.add_argument("--injection", type=float, default=DEFAULT_INJECTION_RAD, metavar="RAD",
                         help=f"sine amplitude added to the command (rad, default {DEFAULT_INJECTION_RAD:g})")
     parser.add_argument("--threads", type=int, default=None, metavar="N",
@@ -28,13 +36,10 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from auvmj.margins import plot_margins, format_report, run_margins
+    from auvmj.margins import format_report, plot_margins, run_margins
     from controllers import CONTROLLER_IDS
 
-    ids = args.controller or list(CONTROLLER_IDS)
-    for cid in ids:
-        if cid not in CONTROLLER_IDS:
-            raise InputError(f"--controller: unknown controller id {cid!r}; expected one of {', '.join(CONTROLLER_IDS)}")
+    ids = controllers_from_arguments(args.controller or list(CONTROLLER_IDS), args, linear=True, command=NAME)
     if not (math.isfinite(args.injection) and 0.0 < args.injection < 0.1):
         raise InputError(f"--injection must be a small positive angle in rad (0 < A < 0.1), got {args.injection}")
     if args.threads is not None and args.threads < 1:

@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--window must be more than 0 and less than {MAX_WINDOW_S:g} s, got {args.window:g}")
     out = check_output_file(args.out, flag="--out", suffix=".png", make_parents=True)
     plant = plant_from_arguments(args)
-    sets = parse_sets(args.set)
+    sets = parse_sets(args.set, builtin_only=True)
     controllers = [make(cid, **sets.get(cid, {})) for cid in CONTROLLER_IDS]
     for c in controllers:  # every loop before anything is written
         require_stable(plant, c)

@@ -7,13 +7,16 @@ import dataclasses
 import math
 
 from auvmj.commands._common import (
+    CONTROLLER_HELP,
     EPISODE_FLAGS,
     add_json_argument,
     add_set_argument,
+    add_tf_arguments,
     parse_sets,
     print_json,
     progress_printer,
     step_from_degrees,
+    tf_polynomials,
 )
 from auvmj.errors import InputError
 
@@ -32,8 +35,9 @@ def register(parser: argparse.ArgumentParser) -> None:
         help="run the scenario stored in a run log (.mcap) again; with the same flags, the same log",
     )
     parser.add_argument("--controller", default=None, metavar="ID",
-                        help="pd_i, i_pd, i_1st, i_2nd or pd (replaces the scenario's [controller] table); "
+                        help=f"{CONTROLLER_HELP} (replaces the scenario's [controller] table); "
                              "all: the five under the same scenario on the batched engine, one row each")
+    add_tf_arguments(parser)
     parser.add_argument("--amplitude-deg", type=float, default=None, metavar="A",
                         help="pitch step (deg, default 1; a step reference only)")
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="episode length (s, default 15)")
@@ -80,9 +84,12 @@ def scenario_from_arguments(args: argparse.Namespace):
         base = scenarios.load(args.scenario)
     else:
         base = scenarios.DEFAULT_SCENARIO
+    polynomials = tf_polynomials(args)
     resolved = scenarios.with_overrides(
         base,
         controller=args.controller,
+        tf_num=polynomials.get("num"),
+        tf_den=polynomials.get("den"),
         sets=parse_sets(args.set) or None,
         anti_windup=False if args.no_anti_windup else None,
         amplitude_deg=args.amplitude_deg,
@@ -94,8 +101,7 @@ def scenario_from_arguments(args: argparse.Namespace):
         transient_s=args.transient,
     )
     if resolved.controller.id is None:
-        raise InputError("no controller: give --controller ID (pd_i, i_pd, i_1st, i_2nd or pd) or [controller] id "
-                         "in the scenario")
+        raise InputError(f"no controller: give --controller ID ({CONTROLLER_HELP}) or [controller] id in the scenario")
     return resolved
 
 

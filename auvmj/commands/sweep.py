@@ -5,9 +5,12 @@ from __future__ import annotations
 import argparse
 
 from auvmj.commands._common import (
+    CONTROLLER_HELP,
     add_engine_arguments,
     add_json_argument,
     add_set_argument,
+    add_tf_arguments,
+    controllers_from_arguments,
     engine_options,
     parse_sets,
     print_json,
@@ -23,7 +26,8 @@ HELP = "one controller over a range of pitch steps: where the stern-plane limit 
 def register(parser: argparse.ArgumentParser) -> None:
     from auvmj.defaults import DEFAULT_AMPLITUDES_DEG
 
-    parser.add_argument("--controller", required=True, metavar="ID", help="pd_i, i_pd, i_1st, i_2nd or pd")
+    parser.add_argument("--controller", required=True, metavar="ID", help=CONTROLLER_HELP)
+    add_tf_arguments(parser)
     parser.add_argument(
         "--amplitudes-deg", type=float, nargs="+", default=list(DEFAULT_AMPLITUDES_DEG), metavar="A",
         help="pitch steps in deg (default: %(default)s)",
@@ -39,13 +43,10 @@ def register(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from auvmj.calibration import build_model, max_holdable_pitch_rad
     from auvmj.sweep import amplitude_sweep, format_sweep
-    from controllers import make
-
-    sets = parse_sets(args.set)
-    others = sorted(set(sets) - {args.controller})
+    controller, = controllers_from_arguments([args.controller], args, linear=True, command=NAME)
+    others = sorted(set(parse_sets(args.set)) - {args.controller, controller.id})
     if others:
         raise InputError(f"--set names {others[0]!r} but the sweep is of {args.controller!r}")
-    controller = make(args.controller, **sets.get(args.controller, {}))
     amplitudes = [step_from_degrees("--amplitudes-deg", a) for a in args.amplitudes_deg]
     rows = amplitude_sweep(
         controller, amplitudes, mode=args.mode, duration_s=args.duration, anti_windup=not args.no_anti_windup,

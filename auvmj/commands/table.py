@@ -27,7 +27,7 @@ def run(args: argparse.Namespace) -> int:
     from auvmj.linear.table import build_table, format_table
 
     plant = plant_from_arguments(args)
-    rows = build_table(plant, parse_sets(args.set))
+    rows = build_table(plant, parse_sets(args.set, builtin_only=True))
     if args.json:
         print_json({"plant": {"b": plant.b, "a1": plant.a1, "a0": plant.a0}, "rows": [r.to_json() for r in rows]})
     else:

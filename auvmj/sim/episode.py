@@ -35,8 +35,9 @@ from auvmj.linear.closed_loop import loop_stability
 from auvmj.sim.environment import Timing, check_mode, control_timing, default_control_rate_hz, make_environment, substeps
 from auvmj.sim.physics import HINGE_JOINT, PITCH_JOINT, RECORD_FIELDS, Recorder
 from auvmj.sim.task import PitchStep, check_step
-from controllers import Controller
+from controllers import Controller, is_python_law
 from controllers.discrete import DISCRETISATION, DiscreteController
+from controllers.law import LawRunner
 
 DEFAULT_DURATION_S = 15.0
 # Every physics step is kept for the metrics. 5 million (83 min at 1 kHz) bounds a run's memory to
@@ -166,7 +167,7 @@ def _run_metadata(config: EpisodeConfig, controller: Controller, rate: float, dt
             "controller": controller.id,
             "controller_title": controller.title,
             "params": json.dumps(controller.params(), sort_keys=True),
-            "discretisation": DISCRETISATION,
+            "discretisation": "none (a Python law)" if is_python_law(controller) else DISCRETISATION,
             "anti_windup": json.dumps(config.anti_windup),
             "mode": config.mode,
             "amplitude_rad": repr(float(config.amplitude_rad)),
@@ -199,7 +200,8 @@ def check_episode(config: EpisodeConfig, model, *, names: Mapping[str, str] | No
     The step (:func:`~auvmj.sim.task.check_step`, and the metrics' floor
     :func:`~auvmj.linear.metrics.check_step_amplitude`), the timing (:func:`control_timing`, at most
     :data:`MAX_PHYSICS_STEPS`), and the stability of the linear loop of the model's plant with the
-    controller's law (:func:`~auvmj.linear.closed_loop.require_stable`) unless ``allow_unstable``.
+    controller's law (:func:`~auvmj.linear.closed_loop.require_stable`) unless ``allow_unstable``
+    (a Python law has no linear law to check: it runs, and stops with an error if the hull diverges).
     Commands call it for every run before the first starts. ``names`` maps the config's field names
     to what the messages call them (a command passes its flags).
     """
@@ -211,6 +213,8 @@ def check_episode(config: EpisodeConfig, model, *, names: Mapping[str, str] | No
     if config.scenario is None or config.scenario.reference.is_step:  # another reference: checked in the scenario
         check_step(config.amplitude_rad, config.step_time_s, config.duration_s, names=names)
         check_step_amplitude(config.amplitude_rad, names.get("amplitude_rad", "amplitude_rad"))  # the run's metrics
+    if is_python_law(config.controller):
+        return timing
     stability = loop_stability(model.plant, config.controller)
     if not stability.stable:
         if not config.allow_unstable:
@@ -295,12 +299,12 @@ class EpisodeRunner:
         self.physics_timestep_s = self.env.physics.timestep()
         self.control_rate_hz = config.control_rate_hz or default_control_rate_hz(config.mode, self.physics_timestep_s)
         self.substeps = self.timing.substeps
-        self.controller = DiscreteController(
-            config.controller,
-            self.substeps * self.physics_timestep_s,
-            limit=self.model.deflection_limit_rad,
-            anti_windup=config.anti_windup,
-        )
+        period = self.substeps * self.physics_timestep_s
+        if is_python_law(config.controller):
+            self.controller = LawRunner(config.controller, period, limit=self.model.deflection_limit_rad)
+        else:
+            self.controller = DiscreteController(config.controller, period, limit=self.model.deflection_limit_rad,
+                                                 anti_windup=config.anti_windup)
 
     def run(
         self, log_path: str | Path | None = None, *, overwrite: bool = False,
