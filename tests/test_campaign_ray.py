@@ -88,3 +88,84 @@ def test_a_killed_ray_worker_has_its_batch_retried(tmp_path, cluster):
     rows = ResultsDir(out).read(c).to_pylist()
     assert [r["episode"] for r in rows] == list(range(c.episodes))  # every episode exactly once
     assert rows == table(c, [r for b in c.batches() for r in batch_rows(c, b)]).to_pylist()
+
+
+# --- a user's controller file, shipped with the job -------------------------------------------------
+
+USER_SPEC = SPEC.replace('controllers = ["pd_i", "i_2nd"]', 'controllers = ["mine.py:LeadLagI", "mine.py:ScheduledPI"]')
+
+
+def _user_campaign(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    shutil.copyfile(Path(__file__).resolve().parents[1] / "examples" / "controllers.py", tmp_path / "mine.py")
+    (tmp_path / "c.toml").write_text(USER_SPEC)
+    return spec.load(tmp_path / "c.toml")
+
+
+def test_a_user_controller_file_runs_on_ray_as_in_process(tmp_path, cluster):
+    c = _user_campaign(tmp_path)
+    expected = table(c, [r for b in c.batches() for r in batch_rows(c, b)]).to_pylist()
+    out = tmp_path / "ray"
+    run_campaign(c, out, RayBackend("auto"), progress=False)
+    assert ResultsDir(out).read(c).to_pylist() == expected
+    assert {r["status"] for r in expected} == {"ok"}
+
+
+_PROBE = """
+import json, sys
+from pathlib import Path
+import ray
+from auvmj.campaign import spec
+from auvmj.campaign.execute import RayBackend
+
+c = spec.load(sys.argv[2])
+RayBackend(sys.argv[1], c)  # joins: a new job, its runtime environment shipping the campaign's needs
+Path(c.files[0]).unlink()  # from here on no node has the file at that path
+
+
+@ray.remote
+def where_imported(reference):
+    import sys
+
+    import auvmj
+    from controllers import resolve
+
+    cls = resolve.controller_class(reference)
+    return sys.modules[cls.__module__].__file__, auvmj.__file__, cls().describe()
+
+
+print(json.dumps(ray.get(where_imported.remote(c.reference("mine.py:LeadLagI")))))
+"""
+
+
+def test_the_job_ships_auvmj_and_the_file_so_a_node_without_them_runs_the_drivers_copy(tmp_path, cluster):
+    import json
+    import subprocess
+    import sys
+
+    c = _user_campaign(tmp_path)
+    address = ray.get_runtime_context().gcs_address
+    done = subprocess.run([sys.executable, "-c", _PROBE, address, str(tmp_path / "c.toml")], capture_output=True,
+                          text=True, timeout=300, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    controller_file, auvmj_file, described = json.loads(done.stdout.strip().splitlines()[-1])
+    assert "runtime_resources" in controller_file and "runtime_resources" in auvmj_file  # Ray's unpacked copies
+    assert not (tmp_path / "mine.py").exists() and described.startswith("Lead-lag with integral action")
+    from controllers import make
+
+    assert described == make(c.reference("mine.py:LeadLagI")).describe()
+
+
+def test_campaign_command_on_ray_with_a_user_file(tmp_path, cluster):
+    import subprocess
+    import sys
+
+    c = _user_campaign(tmp_path)
+    expected = table(c, [r for b in c.batches() for r in batch_rows(c, b)]).to_pylist()
+    address = ray.get_runtime_context().gcs_address
+    done = subprocess.run([sys.executable, "-m", "auvmj", "campaign", "c.toml", "--out", "out", "--ray", address,
+                           "--json"], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert ResultsDir(tmp_path / "out").read(c).to_pylist() == expected

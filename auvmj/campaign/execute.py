@@ -13,7 +13,14 @@ batches finish, in any order:
   (killed, out of memory) breaks the pool, and the batches not yet returned are submitted again to a
   new pool, each at most :data:`MAX_ATTEMPTS` times.
 - :class:`RayBackend`: one Ray task per batch with ``max_retries`` (Ray re-runs a task whose worker
-  died), results streamed with ``ray.wait`` as they finish.
+  died), results streamed with ``ray.wait`` as they finish. The job's runtime environment ships
+  what a node may lack (:func:`runtime_env`): the ``auvmj`` and ``controllers`` packages, and each
+  controller file of the campaign as the module :func:`controllers.resolve.module_name` names, which
+  a worker imports in place of the path (so it runs the driver's copy of the file).
+
+Episodes of the linear controllers of a batch run together on the batched engine; an episode of a
+Python law (:class:`controllers.PythonController`) runs on its own in the dm_control loop
+(:func:`auvmj.sim.episode.run_episode`), as the batched engine steps linear laws only.
 
 Each worker process keeps the vehicles it built (:data:`_MODELS`, keyed by mode, [plant] and
 [servo]): calibrating and compiling one costs milliseconds, a large share of a short episode.
@@ -49,11 +56,12 @@ def _model(s):
     return got
 
 
-def _linear_stable(s, model) -> bool:
-    """The vehicle's plant with the controller's law (the check ``auvmj run`` makes before a run)."""
+def _linear_stable(controller, model) -> bool | None:
+    """The vehicle's plant with the controller's law (the check ``auvmj run`` makes before a run);
+    None for a Python law, which has no linear law."""
     from auvmj.linear.closed_loop import loop_stability
 
-    return loop_stability(model.plant, s.controller.make()).stable
+    return loop_stability(model.plant, controller).stable if controller.linear else None
 
 
 def _metric_values(metrics: dict[str, Any]) -> dict[str, Any]:
@@ -65,11 +73,13 @@ def _metric_values(metrics: dict[str, Any]) -> dict[str, Any]:
 
 
 def batch_rows(campaign: Campaign, episodes: Iterable[int], threads: int = 1) -> list[dict[str, Any]]:
-    """The rows of ``episodes``, run together on the batched engine (auvmj.sim.batch)."""
+    """The rows of ``episodes``: the linear controllers' together on the batched engine
+    (auvmj.sim.batch), a Python law's one at a time in the dm_control loop."""
     from auvmj.sim.batch import run_batch
 
     rows: dict[int, dict[str, Any]] = {}
     runnable = []  # (episode, config, model)
+    laws = []  # (episode, config, model) of Python laws
     for e in episodes:
         d = campaign.draw(e)
         row: dict[str, Any] = {"episode": e, "controller": d.controller, "seed": d.seed, **d.values,
@@ -78,16 +88,18 @@ def batch_rows(campaign: Campaign, episodes: Iterable[int], threads: int = 1) ->
         try:
             s = campaign.scenario(d)
             model = _model(s)
-            row["linear_stable"] = _linear_stable(s, model)
+            config = s.episode_config()
+            row["linear_stable"] = _linear_stable(config.controller, model)
             # campaigns never refuse an unstable loop: it is run, and recorded as what the hull did
-            runnable.append((e, dataclasses.replace(s.episode_config(), allow_unstable=True), model))
+            (runnable if config.controller.linear else laws).append(
+                (e, dataclasses.replace(config, allow_unstable=True), model))
         except InputError as exc:
             row["message"] = str(exc)
             row["passed"] = False if campaign.criteria else None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # saturation and the like are recorded in the row, not printed
-        outcomes = _run(run_batch, runnable, threads)
-    for (e, _, _), (episode, error) in zip(runnable, outcomes):
+        outcomes = _run(run_batch, runnable, threads) + [_run_law(config, model) for _, config, model in laws]
+    for (e, _, _), (episode, error) in zip(runnable + laws, outcomes):
         row = rows[e]
         if episode is not None:
             row.update(_metric_values(episode.metrics_dict()), saturated=episode.saturated, status="ok")
@@ -113,6 +125,16 @@ def _run(run_batch, runnable, threads) -> list[tuple[Any, Exception | None]]:
             return [(None, exc)]
         return [out for item in runnable for out in _run(run_batch, [item], threads)]
     return [(ep, result.errors.get(i)) for i, ep in enumerate(result.episodes)]
+
+
+def _run_law(config, model) -> tuple[Any, Exception | None]:
+    """(episode, None) or (None, error) of one Python law's episode in the dm_control loop."""
+    from auvmj.sim.episode import run_episode
+
+    try:
+        return run_episode(config, model=model), None
+    except AuvmjError as exc:  # PhysicsError: it diverged; InputError: a value it or the vehicle refused
+        return None, exc
 
 
 def _worker_batch(campaign: Campaign, batch: int, threads: int) -> tuple[int, list[dict[str, Any]]]:
@@ -160,19 +182,33 @@ class LocalBackend:
 
 
 class RayBackend:
-    """Ray tasks on a running cluster (``auto`` or ``ray start --head``'s address), or one already joined."""
+    """Ray tasks on a running cluster (``auto`` or ``ray start --head``'s address), or one already joined.
 
-    def __init__(self, address: str) -> None:
+    Joining the cluster starts this driver's Ray job; with ``campaign`` the job's runtime
+    environment ships what the campaign needs (:func:`runtime_env`; Ray uploads local packages and
+    files for a job, not for single tasks). A driver that has joined already (``ray.init`` called by
+    the caller) keeps its own runtime environment: pass it ``runtime_env(campaign, scratch)`` there
+    for nodes without auvmj or the controller files.
+    """
+
+    def __init__(self, address: str, campaign: Campaign | None = None) -> None:
         try:
             import ray
         except ImportError:
             raise InputError("--ray needs Ray: pip install 'auvmj[ray]'") from None
         if not ray.is_initialized():
+            import shutil
+            import tempfile
+
+            scratch = tempfile.mkdtemp(prefix="auvmj-ray-")
             try:
-                ray.init(address=address, include_dashboard=False, log_to_driver=False)
+                env = None if campaign is None else runtime_env(campaign, scratch)
+                ray.init(address=address, include_dashboard=False, log_to_driver=False, runtime_env=env)
             except (ConnectionError, ValueError, RuntimeError) as exc:
                 first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
                 raise InputError(f"--ray {address}: cannot join the cluster: {first}") from None
+            finally:  # uploaded by ray.init
+                shutil.rmtree(scratch, ignore_errors=True)
         self.ray = ray
 
     def run(self, campaign: Campaign, batches: list[int], threads: int) -> Iterator[tuple[int, list]]:
@@ -184,6 +220,39 @@ class RayBackend:
             done, waiting = ray.wait(waiting, num_returns=1)
             for ref in done:
                 yield ray.get(ref)
+
+
+def runtime_env(campaign: Campaign, scratch: str) -> dict[str, Any]:
+    """What the campaign's Ray tasks need on a node that may have none of it, as Ray's runtime_env:
+    ``py_modules`` with the ``auvmj`` and ``controllers`` packages, the top-level package of each
+    ``package.module:Class`` controller, and each controller file copied into ``scratch`` as the
+    module :func:`controllers.resolve.module_name` names (what a worker imports for that path).
+    Third-party dependencies (numpy, mujoco, dm_control) must be installed on the nodes."""
+    import importlib
+    import shutil
+
+    import auvmj
+    import controllers
+    from controllers import resolve
+
+    def directory(package) -> str:  # Ray takes paths here (module objects only in ray.init)
+        return os.path.dirname(package.__file__) if hasattr(package, "__path__") else package.__file__
+
+    modules = [directory(auvmj), directory(controllers)]
+    for ref in campaign.references:
+        parts = resolve.split(ref)
+        if parts is None:
+            continue
+        where, _ = parts
+        if resolve.is_file_reference(where):
+            copy = os.path.join(scratch, resolve.module_name(where) + ".py")
+            shutil.copyfile(where, copy)
+            modules.append(copy)
+        else:
+            top = directory(importlib.import_module(where.split(".")[0]))
+            if top not in modules:
+                modules.append(top)
+    return {"py_modules": modules, "excludes": ["__pycache__", "*.pyc"]}
 
 
 def run_campaign(campaign: Campaign, out: str | os.PathLike, backend, *, threads: int = 1, resume: bool = False,

@@ -4,7 +4,7 @@ The file (every table but [campaign] optional)::
 
     [campaign]
     name = "servo-sensitivity"
-    controllers = ["pd_i", "i_1st", "i_2nd"]
+    controllers = ["pd_i", "i_1st", "i_2nd"]   # or a user's: "lead_lag.py:LeadLagI", "pkg.mod:Class"
     samples = 200                 # draws per grid point, for the random axes (default 1)
     seed = 1                      # default 0
     batch_size = 32               # episodes per batch (a part file each; default 32)
@@ -28,6 +28,12 @@ controllers of one draw are neighbours (and share a batch, and a vehicle). The r
 (grid point, sample) pair come from ``SeedSequence(seed, spawn_key=(grid point, sample))`` and that
 pair alone, the same for every controller (common random numbers: paired comparisons), and so does
 the scenario's own seed (sensor noise, waves): results depend on neither workers, order nor retries.
+
+A controller is any reference of :mod:`controllers.resolve`; a file's path is taken from the
+campaign file's directory, and every worker imports the file by that path (a Ray job ships it, see
+:mod:`auvmj.campaign.execute`). The rows name each controller as the spec writes it. The contents
+of each controller file are part of the fingerprint, so a changed file is refused on ``--resume``.
+``tf`` takes its polynomials from ``[base.controller] num, den`` (with ``tf`` the only controller).
 
 A bad spec is one :class:`~auvmj.errors.InputError` line naming the key; a drawn value the vehicle
 cannot take is not a spec error but that episode's ``error`` row (:func:`Campaign.scenario`).
@@ -115,7 +121,7 @@ class Draw:
 @dataclass(frozen=True)
 class Campaign:
     name: str
-    controllers: tuple[str, ...]
+    controllers: tuple[str, ...]  # as the spec names them (the rows' ``controller``)
     samples: int
     seed: int
     batch_size: int
@@ -123,6 +129,24 @@ class Campaign:
     axes: tuple[Axis, ...]
     criteria: tuple[Criterion, ...]
     fingerprint: str  # of everything that decides the rows
+    references: tuple[str, ...] = ()  # per controller, the reference that imports it from anywhere
+    sources: tuple[str, ...] = ()  # per controller file, sha256 of its text (part of the fingerprint)
+
+    def reference(self, controller: str) -> str:
+        """The reference every worker imports ``controller`` (a name in :attr:`controllers`) by."""
+        return dict(zip(self.controllers, self.references or self.controllers))[controller]
+
+    @property
+    def files(self) -> tuple[str, ...]:
+        """The controller files, absolute (each worker imports them; a Ray job ships them)."""
+        from controllers import resolve
+
+        out = []
+        for ref in self.references:
+            parts = resolve.split(ref)
+            if parts is not None and resolve.is_file_reference(parts[0]):
+                out.append(parts[0])
+        return tuple(out)
 
     @property
     def grid_axes(self) -> tuple[Axis, ...]:
@@ -163,7 +187,7 @@ class Campaign:
         """The episode's scenario; an :class:`InputError` when a drawn value is out of its range."""
         data = json.loads(json.dumps(self.base))
         data["seed"] = d.seed
-        data.setdefault("controller", {})["id"] = d.controller
+        data.setdefault("controller", {})["id"] = self.reference(d.controller)
         for key, value in d.values.items():
             _set_dotted(data, key, value)
         return scenarios.from_dict(data, source=f"episode {d.episode}", base_dir=None)
@@ -263,11 +287,20 @@ def loads(text: str, *, base_dir: Path | None = None) -> Campaign:
     for key in head:
         if key not in CAMPAIGN_KEYS:
             raise _fail(f"campaign.{key}", head[key], f"unknown key; the keys are {', '.join(CAMPAIGN_KEYS)}")
-    from controllers import CONTROLLER_IDS
+    from controllers import resolve
 
     ids = head.get("controllers")
-    if not isinstance(ids, list) or not ids or any(i not in CONTROLLER_IDS for i in ids) or len(set(ids)) < len(ids):
-        raise _fail("campaign.controllers", ids, f"must be a list of distinct ids from {', '.join(CONTROLLER_IDS)}")
+    if not isinstance(ids, list) or not ids or not all(isinstance(i, str) for i in ids) or len(set(ids)) < len(ids):
+        raise _fail("campaign.controllers", ids, f"must be a list of distinct controllers: {resolve.EXPECTED}")
+    references = []
+    for i in ids:
+        try:
+            references.append(resolve.canonical(i, base_dir))
+            resolve.controller_class(references[-1])  # imported now: a bad file is refused before any work
+        except InputError as exc:
+            raise InputError(f"campaign: campaign.controllers: {exc}") from None
+    if len(set(references)) < len(references):
+        raise _fail("campaign.controllers", ids, "names one controller twice")
     name = head.get("name", "campaign")
     if not isinstance(name, str):
         raise _fail("campaign.name", name, "must be a string")
@@ -283,12 +316,13 @@ def loads(text: str, *, base_dir: Path | None = None) -> Campaign:
     if "seed" in base_data:
         raise _fail("base.seed", base_data["seed"], "each episode's seed comes from [campaign] seed; remove it")
     controller = base_data.get("controller", {})
-    if isinstance(controller, dict) and ("id" in controller or (controller.get("params") and len(ids) > 1)):
+    own = isinstance(controller, dict) and any(controller.get(k) for k in ("params", "num", "den"))
+    if isinstance(controller, dict) and ("id" in controller or (own and len(ids) > 1)):
         raise _fail("base.controller", controller, "the controllers come from [campaign] controllers "
-                    "(params only with one controller)")
+                    "(params, num and den only with one controller)")
     base_data.setdefault("controller", {})
     try:
-        base = scenarios.from_dict({**base_data, "controller": {**base_data["controller"], "id": ids[0]}},
+        base = scenarios.from_dict({**base_data, "controller": {**base_data["controller"], "id": references[0]}},
                                    source="campaign [base]", base_dir=base_dir)
     except InputError as exc:
         raise InputError(str(exc)) from None
@@ -308,8 +342,14 @@ def loads(text: str, *, base_dir: Path | None = None) -> Campaign:
         axes=axes,
         criteria=criteria,
         fingerprint="",
+        references=tuple(references),
     )
+    camp = dataclasses.replace(camp, sources=tuple(_file_hash(f) for f in camp.files))
     return dataclasses.replace(camp, fingerprint=_fingerprint(camp))
+
+
+def _file_hash(path: str) -> str:
+    return hashlib.sha256(scenarios.read_text_file(Path(path), "controller file").encode()).hexdigest()
 
 
 def _merged(a: dict, b: dict) -> dict:
@@ -320,7 +360,12 @@ def _merged(a: dict, b: dict) -> dict:
 
 
 def _fingerprint(c: Campaign) -> str:
+    """Of what decides the rows: the controllers by name and their files by content (not their
+    absolute paths, so a moved campaign directory resumes)."""
     payload = dataclasses.asdict(dataclasses.replace(c, fingerprint=""))
+    del payload["references"]
+    if not c.sources:
+        del payload["sources"]
     text = json.dumps(payload, sort_keys=True, default=list)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 

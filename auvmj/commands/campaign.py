@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     if args.min_pass_rate is not None and not campaign.criteria:
         raise InputError("--min-pass-rate needs a [criteria] table in the campaign file")
     if args.ray is not None:
-        backend = RayBackend(args.ray)
+        backend = RayBackend(args.ray, campaign)
         threads = args.threads or 1
     else:
         backend = LocalBackend(args.workers)

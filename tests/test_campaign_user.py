@@ -1,0 +1,108 @@
+"""Campaigns with a user's controllers: a controller file imported by path in every local worker,
+Python laws routed one episode at a time to the dm_control loop, the file's contents in the
+fingerprint. (On Ray: tests/test_campaign_ray.py.)"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from auvmj.campaign import spec
+from auvmj.campaign.execute import LocalBackend, batch_rows, run_campaign
+from auvmj.campaign.results import ResultsDir, table
+from auvmj.errors import InputError
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "controllers.py"
+
+SPEC = """
+[campaign]
+name = "user"
+controllers = ["pd_i", "mine.py:ScheduledPI", "mine.py:LeadLagI"]
+samples = 2
+seed = 5
+batch_size = 4
+[base]
+mode = "realistic"
+duration_s = 2.0
+transient_s = 1.0
+[axes]
+"servo.lag_s" = { uniform = [0.02, 0.1] }
+"sensors.pitch_noise_deg" = { choice = [0.0, 0.02] }
+"""
+
+
+@pytest.fixture(scope="module")
+def campaign_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("campaign")
+    shutil.copyfile(EXAMPLES, d / "mine.py")
+    (d / "c.toml").write_text(SPEC)
+    return d
+
+
+@pytest.fixture(scope="module")
+def campaign(campaign_dir):
+    return spec.load(campaign_dir / "c.toml")
+
+
+@pytest.fixture(scope="module")
+def rows(campaign):
+    return table(campaign, [r for b in campaign.batches() for r in batch_rows(campaign, b)]).to_pylist()
+
+
+def test_the_spec_names_the_file_beside_it(campaign, campaign_dir):
+    assert campaign.controllers == ("pd_i", "mine.py:ScheduledPI", "mine.py:LeadLagI")
+    assert campaign.reference("mine.py:LeadLagI") == f"{campaign_dir.resolve()}/mine.py:LeadLagI"
+    assert campaign.files == (f"{campaign_dir.resolve()}/mine.py",) * 2
+
+
+def test_a_python_law_runs_in_the_loop_beside_the_batched_linear_ones(rows):
+    assert {r["status"] for r in rows} == {"ok"}
+    by = {(r["controller"], r["seed"]): r for r in rows}
+    for r in rows:
+        if r["controller"] == "mine.py:ScheduledPI":
+            assert r["linear_stable"] is None  # a Python law has no linear law
+            # the example PI restates the PD-I's Tustin realisation: the same episode, on the same draw
+            twin = by["pd_i", r["seed"]]
+            assert r["itae"] == pytest.approx(twin["itae"], rel=1e-9)
+            assert r["rms_error_deg"] == pytest.approx(twin["rms_error_deg"], rel=1e-9)
+        else:
+            assert r["linear_stable"] is True
+
+
+def test_local_workers_import_the_file_by_path(campaign, rows, tmp_path):
+    out = tmp_path / "out"
+    run_campaign(campaign, out, LocalBackend(2), progress=False)
+    assert ResultsDir(out).read(campaign).to_pylist() == rows
+
+
+def test_a_changed_controller_file_changes_the_fingerprint(campaign, campaign_dir, tmp_path):
+    other = tmp_path / "moved"
+    shutil.copytree(campaign_dir, other)
+    assert spec.load(other / "c.toml").fingerprint == campaign.fingerprint  # moved: resumes
+    (other / "mine.py").write_text((other / "mine.py").read_text().replace("K: float = -10.0", "K: float = -9.0"))
+    assert spec.load(other / "c.toml").fingerprint != campaign.fingerprint
+
+
+@pytest.mark.parametrize(
+    ("controllers", "message"),
+    [
+        ('["nowhere.py:X"]', "campaign.controllers: controller"),
+        ('["mine.py:Nope"]', "has no class 'Nope'"),
+        ('["pd_i", "pd_i"]', "must be a list of distinct controllers"),
+        ('["bogus"]', "unknown controller id 'bogus'"),
+    ],
+)
+def test_bad_controllers_in_a_spec_are_one_line(campaign_dir, controllers, message):
+    text = SPEC.replace('["pd_i", "mine.py:ScheduledPI", "mine.py:LeadLagI"]', controllers)
+    with pytest.raises(InputError, match=message) as err:
+        spec.loads(text, base_dir=campaign_dir)
+    assert "\n" not in str(err.value)
+
+
+def test_tf_takes_its_polynomials_from_the_base(campaign_dir):
+    text = SPEC.replace('["pd_i", "mine.py:ScheduledPI", "mine.py:LeadLagI"]', '["tf"]').replace(
+        "[axes]", "[base.controller]\nnum = [-11.767936, -19.46887]\nden = [1.0, 0.0]\n[axes]")
+    c = spec.loads(text, base_dir=campaign_dir)
+    assert c.scenario(c.draw(0)).controller.make().describe() == "C(s) = (-11.7679 s - 19.4689) / (1 s)"
