@@ -49,10 +49,16 @@ def _finite(matrices) -> bool:
 
 def _overflow_message(controller: Controller, dt: float) -> str:
     """Name the gain that cannot be right: the one of largest magnitude."""
+    def size(v) -> float:  # a gain, or the largest coefficient of a polynomial (tf)
+        return max(map(abs, v)) if isinstance(v, (list, tuple)) else abs(v)
+
     params = {k: v for k, v in controller.params().items() if v is not None}
-    name = max(params, key=lambda k: abs(params[k]))
+    if not params:
+        return f"{controller.describe()} sampled every {dt:g} s has state-space matrices that overflow float64"
+    name = max(params, key=lambda k: size(params[k]))
+    shown = f"{params[name]:g}" if not isinstance(params[name], (list, tuple)) else repr(list(params[name]))
     return (
-        f"{controller.id}.{name} = {params[name]:g}: {controller.describe()} sampled every {dt:g} s has "
+        f"{controller.id}.{name} = {shown}: {controller.describe()} sampled every {dt:g} s has "
         "state-space matrices that overflow float64 (not finite); use gains of a physical size"
     )
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from auvmj.errors import InputError
+from auvmj.plant import MAX_COEFFICIENT
 from controllers.base import UnityFeedbackController
 
 
@@ -57,6 +58,12 @@ class TransferFunction(UnityFeedbackController):
             raise InputError(
                 f"C(s) = ({_poly(num)}) / ({_poly(den)}) is improper (numerator degree {len(num) - 1} > denominator "
                 f"degree {len(den) - 1}): it has no realisation for a sampled loop; add poles (a derivative filter)"
+            )
+        lead = den[0]
+        if lead == 0.0 or max(abs(c / lead) for c in num + den) > MAX_COEFFICIENT:
+            raise InputError(
+                f"C(s) = ({_poly(num)}) / ({_poly(den)}): coefficients over den's leading one beyond "
+                f"{MAX_COEFFICIENT:g}, where the linear layer's products leave float64's range; scale them"
             )
         object.__setattr__(self, "num", num)
         object.__setattr__(self, "den", den)

@@ -5,7 +5,7 @@ Run and check them (from the repository root; examples/README.md explains each l
     auvmj run --controller examples/controllers.py:LeadLagI
     auvmj fidelity --controller examples/controllers.py:LeadLagI --mode ideal --no-logs
     auvmj margins --controller examples/controllers.py:LeadLagI
-    auvmj tune --controller examples/controllers.py:LeadLagI
+    auvmj tune --controller examples/controllers.py:LeadLagI --max-deflection 0.35 --amplitude 0.017453
     auvmj run --controller examples/controllers.py:ScheduledPI --mode realistic
     auvmj campaign examples/campaign.toml --out /tmp/auvmj-example
 

@@ -213,3 +213,43 @@ def test_resolver_errors_name_the_reference():
     with pytest.raises(InputError, match="neither a module"):
         resolve.check_reference("a b:C")
     assert math.isfinite(make(f"{EXAMPLES}:LeadLagI").K)
+
+
+GAIN_ONLY = '''
+from dataclasses import dataclass
+import numpy as np
+from controllers import UnityFeedbackController
+
+@dataclass(frozen=True)
+class PIZero(UnityFeedbackController):
+    """C(s) = K (s + z) / s, its zero on the plant's slow pole; only K is tuned."""
+    tunable = {"K": (-60.0, -0.5)}
+    K: float = -10.0
+    z: float = 1.6552
+
+    def error_law(self):
+        return self.K * np.array([1.0, self.z]), np.array([1.0, 0.0])
+'''
+
+
+def test_tune_searches_the_gains_a_class_declares(tmp_path, capsys):
+    from auvmj.linear.tuning import ItaeObjective, tune
+
+    (tmp_path / "pi.py").write_text(GAIN_ONLY)
+    ref = f"{tmp_path}/pi.py:PIZero"
+    result = tune(ref, PAPER_PLANT, maxiter=30, popsize=5)
+    assert result.feasible and result.controller.z == 1.6552  # the undeclared gain keeps its default
+    objective = ItaeObjective(PAPER_PLANT)
+    grid = [objective.evaluate(make(ref, K=k)).itae for k in np.linspace(-60.0, -0.5, 400)]
+    assert result.itae <= min(grid) * (1 + 1e-6)
+    assert result.paper_itae == pytest.approx(objective.evaluate(make(ref)).itae)  # against its defaults
+    assert cli.main(["tune", "--controller", f"{files_law(tmp_path)}:Proportional"]) == 2
+    assert "is a Python law" in one_error_line(capsys.readouterr().err, "tune")
+    (tmp_path / "mypd.py").write_text(MY_PD)
+    assert cli.main(["tune", "--controller", f"{tmp_path}/mypd.py:MyPD"]) == 2
+    assert "declares no tunable gains" in one_error_line(capsys.readouterr().err, "tune")
+
+
+def files_law(tmp_path):
+    (tmp_path / "law.py").write_text(PROPORTIONAL)
+    return tmp_path / "law.py"

@@ -19,7 +19,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     add_plant_arguments(parser)
     parser.add_argument(
         "--controller", action="append", default=None, metavar="ID",
-        help="tune only this controller (repeatable; default: pd_i, i_pd, i_1st, i_2nd)",
+        help="tune only this controller (repeatable; default: pd_i, i_pd, i_1st, i_2nd), or a class of your own "
+             "that declares its tunable gains (package.module:Class or path/to/file.py:Class)",
     )
     parser.add_argument(
         "--bound", action="append", default=[], metavar="ID.NAME=LO:HI",
@@ -81,7 +82,7 @@ def _parse_bounds(items: list[str]) -> dict[str, dict[str, tuple[float, float]]]
 
 
 def run(args: argparse.Namespace) -> int:
-    from auvmj.linear.tuning import TUNABLE_IDS, require_seed, tune
+    from auvmj.linear.tuning import TUNABLE_IDS, recipe_for, require_seed, tune
 
     require_seed("--seed", args.seed)
     if args.on is not None:
@@ -96,19 +97,17 @@ def run(args: argparse.Namespace) -> int:
         args.amplitude = 1.0
     plant = plant_from_arguments(args)
     ids = args.controller or list(TUNABLE_IDS)
-    for cid in ids:
-        if cid not in TUNABLE_IDS:
-            raise InputError(f"cannot tune {cid!r}; tunable controllers: {', '.join(TUNABLE_IDS)}")
+    names = {cid: recipe_for(cid)[0].controller_id for cid in ids}  # a user's class: its id names its --bound
     bounds = _parse_bounds(args.bound)
     for cid in bounds:
-        if cid not in ids:
-            raise InputError(f"--bound names {cid!r}, which is not being tuned ({', '.join(ids)})")
+        if cid not in names.values():
+            raise InputError(f"--bound names {cid!r}, which is not being tuned ({', '.join(names.values())})")
     results = []
     for i, cid in enumerate(ids, 1):
         if not args.json:
             print(f"[{i}/{len(ids)}] tuning {cid} ...", file=sys.stderr, flush=True)
         results.append(
-            tune(cid, plant, bounds=bounds.get(cid), max_deflection=args.max_deflection,
+            tune(cid, plant, bounds=bounds.get(names[cid]), max_deflection=args.max_deflection,
                  amplitude=args.amplitude, seed=args.seed)
         )
     infeasible = [r for r in results if not r.feasible]
@@ -118,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
             "controllers": [_json_row(r) for r in results],
         })
     else:
-        print(_report(results, plant))
+        print(_report(results, plant, ids))
     if infeasible:
         print(f"auvmj {NAME}: no feasible design for {', '.join(r.controller.id for r in infeasible)}", file=sys.stderr)
         return 1
@@ -145,22 +144,23 @@ def _json_row(r) -> dict:
     return row
 
 
-def _report(results, plant) -> str:
-    from auvmj.linear.tuning import RECIPES
+def _report(results, plant, ids) -> str:
+    from auvmj.linear.tuning import recipe_for
     from controllers import make
 
     lines = [f"Hybrid tuning on G(s) = {plant}: unit step, ITAE over 10 s; peak deflection in rad per rad of step"]
-    for r in results:
+    for cid, r in zip(ids, results):
         if not r.feasible:
             lines += ["", f"{r.controller.title} ({r.controller.id}), {r.evaluations} evaluations: NOT FEASIBLE",
                       f"  {r.reason}"]
             continue
-        paper = make(r.controller.id)
+        paper = make(cid)  # the paper's gains, or a user's class's defaults
         lines += ["", f"{r.controller.title} ({r.controller.id}), {r.evaluations} evaluations"]
-        lines.append(f"  {'gain':<6}{'tuned':>14}{'paper':>14}   search range")
+        against = "paper" if cid == r.controller.id else "default"  # a user's class: its own defaults
+        lines.append(f"  {'gain':<6}{'tuned':>14}{against:>14}   search range")
         for name, value in r.controller.params().items():
             rng = r.bounds.get(name)
-            where = f"[{rng[0]:g}, {rng[1]:g}]" if rng else f"fixed by {RECIPES[r.controller.id].equations}"
+            where = f"[{rng[0]:g}, {rng[1]:g}]" if rng else f"fixed by {recipe_for(cid)[0].equations}"
             flag = "  <- on bound" if name in r.at_bound else ""
             lines.append(f"  {name:<6}{value:>14.6g}{paper.params()[name]:>14.6g}   {where}{flag}")
         lines.append(f"  {'ITAE':<6}{r.itae:>14.6g}{r.paper_itae:>14.6g}")

@@ -19,6 +19,11 @@ so that an extreme amplitude cannot overflow it, and always below the unstable o
 still moves towards a smaller peak). When no candidate is feasible the result says why
 (``feasible = False`` and ``reason``) instead of raising: a caller tuning several controllers tunes
 the others.
+
+A user's linear controller class (any reference of :mod:`controllers.resolve`) is tuned the same
+way over the gains its ``tunable`` class attribute names, within the ranges it gives
+(``tunable = {"K": (-300.0, -0.01)}``); its other gains keep their defaults, and its defaults are
+what the result compares against (in place of the paper's gains).
 """
 
 from __future__ import annotations
@@ -100,6 +105,42 @@ RECIPES: dict[str, Recipe] = {
 TUNABLE_IDS = tuple(RECIPES)
 
 
+def recipe_for(controller_id: str) -> tuple[Recipe, type[Controller]]:
+    """The recipe and class of a built-in second-generation controller, or of a user's linear
+    class that declares ``tunable`` gains (their ranges its bounds, the other gains its defaults)."""
+    if controller_id in RECIPES:
+        return RECIPES[controller_id], REGISTRY[controller_id]
+    from controllers import resolve
+
+    if controller_id in REGISTRY or resolve.split(controller_id) is None:
+        why = ""
+        if controller_id == "pd":
+            why = " (the PD's gains come from Vahid and Javanmard 2016, not from this tuning)"
+        raise InputError(f"cannot tune {controller_id!r}; tunable controllers: {', '.join(TUNABLE_IDS)}, or a "
+                         f"class of your own that declares tunable = {{NAME: (LOW, HIGH)}}{why}")
+    cls = resolve.controller_class(controller_id)
+    if not cls.linear:
+        raise InputError(f"cannot tune {controller_id!r}: {cls.id} is a Python law; the tuning searches a linear law")
+    tunable = dict(getattr(cls, "tunable", {}) or {})
+    if not tunable:
+        raise InputError(f"cannot tune {controller_id!r}: {cls.id} declares no tunable gains; give the class "
+                         "tunable = {\"NAME\": (LOW, HIGH)}")
+    defaults = resolve.make(controller_id).params()
+    bounds = {}
+    for name, rng in tunable.items():
+        if name not in defaults:
+            raise InputError(f"{cls.id}.tunable names {name!r}, which is not one of its gains ({', '.join(defaults)})")
+        try:
+            lo, hi = (require_finite(f"{cls.id}.tunable[{name!r}]", v) for v in rng)
+        except (TypeError, ValueError):
+            raise InputError(f"{cls.id}.tunable[{name!r}] must be (LOW, HIGH), got {rng!r}") from None
+        if not lo < hi:
+            raise InputError(f"{cls.id}.tunable[{name!r}] must have LOW < HIGH, got {rng!r}")
+        bounds[name] = (lo, hi)
+    recipe = Recipe(cls.id, tuple(bounds), bounds, lambda plant, x: dict(x), f"the defaults of {cls.__name__}")
+    return recipe, cls
+
+
 def _flip_sign_if_needed(plant: PitchPlant, bounds: dict[str, tuple[float, float]]) -> dict:
     """The defaults assume b < 0; for b > 0 the integral gains change sign."""
     if plant.b > 0 and "K_i" in bounds:
@@ -159,8 +200,9 @@ class TuningResult:
     reason: str | None = None
 
 
-def _checked_bounds(recipe: Recipe, plant: PitchPlant, overrides: Mapping[str, tuple[float, float]] | None):
-    bounds = _flip_sign_if_needed(plant, dict(recipe.bounds))
+def _checked_bounds(recipe: Recipe, plant: PitchPlant, overrides: Mapping[str, tuple[float, float]] | None,
+                    follow_sign: bool = True):
+    bounds = _flip_sign_if_needed(plant, dict(recipe.bounds)) if follow_sign else dict(recipe.bounds)
     for name, (lo, hi) in (overrides or {}).items():
         if name not in recipe.free:
             raise InputError(
@@ -192,13 +234,9 @@ def tune(
     ``max_deflection`` (rad) limits the peak stern-plane command for a step of ``amplitude`` (rad).
     ``objective`` replaces the fast ITAE evaluation (the benchmark passes a python-control one).
     """
-    if controller_id not in RECIPES:
-        why = ""
-        if controller_id == "pd":
-            why = " (the PD's gains come from Vahid and Javanmard 2016, not from this tuning)"
-        raise InputError(f"cannot tune {controller_id!r}; tunable controllers: {', '.join(TUNABLE_IDS)}{why}")
-    recipe = RECIPES[controller_id]
-    box = _checked_bounds(recipe, plant, bounds)
+    recipe, cls = recipe_for(controller_id)
+    # a user's ranges are taken as declared; the built-in ones follow the sign of b
+    box = _checked_bounds(recipe, plant, bounds, follow_sign=controller_id in RECIPES)
     amplitude = require_finite("amplitude", amplitude)
     if amplitude == 0.0:
         raise InputError("amplitude must be non-zero")
@@ -210,13 +248,12 @@ def tune(
         limit /= abs(amplitude)  # per unit step
     seed = require_seed("seed", seed)
     plant.require_linear_range()
-    cls = REGISTRY[controller_id]
     evaluate = objective or ItaeObjective(plant).evaluate
     count = 0
     stable_peaks: list[float] = []  # peak deflection (per unit step) of every stable candidate
 
     def build(x) -> Controller:
-        return cls(**recipe.derive(plant, dict(zip(recipe.free, x))))
+        return cls().replace(**recipe.derive(plant, dict(zip(recipe.free, x))))
 
     def cost(x) -> float:
         nonlocal count
