@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from auvmj.errors import InputError, PhysicsError
-from auvmj.linear.tuning import RECIPES, Recipe, _cancelled_zero, _checked_bounds, require_seed
+from auvmj.linear.tuning import RECIPES, Recipe, _cancelled_zero, _checked_bounds, recipe_for, require_seed
 from auvmj.plant import PitchPlant, require_finite
 from controllers import REGISTRY, Controller
 
@@ -81,6 +81,14 @@ PHYSICAL_RECIPES: dict[str, Recipe] = {
     "pd_i": dataclasses.replace(RECIPES["pd_i"], derive=_pd_i_free_product, equations="eq. 5"),
 }
 TUNABLE_IDS = tuple(PHYSICAL_RECIPES)
+
+
+def physical_recipe_for(controller_id: str) -> tuple[Recipe, type[Controller]]:
+    """The recipe and class of a built-in controller (:data:`PHYSICAL_RECIPES`), or of a user's
+    linear class over the gains it declares ``tunable`` (:func:`auvmj.linear.tuning.recipe_for`)."""
+    if controller_id in PHYSICAL_RECIPES:
+        return PHYSICAL_RECIPES[controller_id], REGISTRY[controller_id]
+    return recipe_for(controller_id)
 
 
 def check_mode(mode: str, flag: str = "--on") -> str:
@@ -377,17 +385,15 @@ def tune_physical(
 
     from scipy.optimize import differential_evolution
 
-    if controller_id not in PHYSICAL_RECIPES:
-        raise InputError(f"cannot tune {controller_id!r}; tunable controllers: {', '.join(TUNABLE_IDS)}")
-    recipe = PHYSICAL_RECIPES[controller_id]
-    box = _checked_bounds(recipe, plant, bounds)
+    recipe, cls = physical_recipe_for(controller_id)
+    # a user's class: its tunable ranges as declared; the built-in ones follow the sign of b
+    box = _checked_bounds(recipe, plant, bounds, follow_sign=controller_id in PHYSICAL_RECIPES)
     seed = require_seed("--seed", seed)
-    cls = REGISTRY[controller_id]
     lows = np.array([box[n][0] for n in recipe.free])
     highs = np.array([box[n][1] for n in recipe.free])
 
     def build(x) -> Controller:
-        return cls(**recipe.derive(plant, dict(zip(recipe.free, (float(v) for v in x)))))
+        return cls().replace(**recipe.derive(plant, dict(zip(recipe.free, (float(v) for v in x)))))
 
     build(0.5 * (lows + highs))  # the recipe's own refusals, before any run
     best: dict[str, object] = {"cost": math.inf}

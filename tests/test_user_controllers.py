@@ -253,3 +253,19 @@ def test_tune_searches_the_gains_a_class_declares(tmp_path, capsys):
 def files_law(tmp_path):
     (tmp_path / "law.py").write_text(PROPORTIONAL)
     return tmp_path / "law.py"
+
+
+def test_tune_on_the_vehicle_searches_a_user_class_and_its_gains_rerun_in_run(tmp_path, capsys):
+    (tmp_path / "pi.py").write_text(GAIN_ONLY)
+    ref = f"{tmp_path}/pi.py:PIZero"
+    argv = ["tune", "--on", "ideal", "--controller", ref, "--bound", "PIZero.K=-40:-1", "--popsize", "3",
+            "--maxiter", "3", "--duration", "4", "--json"]
+    assert cli.main(argv) == 0
+    (row,) = json.loads(capsys.readouterr().out)["controllers"]
+    assert row["feasible"] and row["bounds"] == {"K": [-40.0, -1.0]}
+    assert row["params"]["z"] == 1.6552 and -40.0 <= row["params"]["K"] <= -1.0
+    assert row["physical"]["paper"]["params"] == make(ref).params()  # compared with the class's defaults
+    assert cli.main(["run", "--controller", ref, "--set", f"PIZero.K={row['params']['K']!r}", "--duration", "4",
+                     "--step-time", "0", "--json"]) == 0
+    rerun = json.loads(capsys.readouterr().out)["metrics"]
+    assert rerun["itae"] == pytest.approx(row["itae"], rel=1e-12)

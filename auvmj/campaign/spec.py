@@ -134,7 +134,8 @@ class Campaign:
 
     def reference(self, controller: str) -> str:
         """The reference every worker imports ``controller`` (a name in :attr:`controllers`) by."""
-        return dict(zip(self.controllers, self.references or self.controllers))[controller]
+        # a name not in the spec (a campaign whose controllers were replaced) is its own reference
+        return dict(zip(self.controllers, self.references)).get(controller, controller)
 
     @property
     def files(self) -> tuple[str, ...]:

@@ -57,17 +57,23 @@ def _checked(args: argparse.Namespace):
 
 
 def run_physical(args: argparse.Namespace, bounds: dict) -> int:
-    from auvmj.tuning_physical import TUNABLE_IDS, Constraints, PhysicalObjective, nominal_vehicles, robust_vehicles
+    from auvmj.tuning_physical import (
+        TUNABLE_IDS,
+        Constraints,
+        PhysicalObjective,
+        nominal_vehicles,
+        physical_recipe_for,
+        robust_vehicles,
+    )
 
     opts = _checked(args)
     mode = opts["mode"]
     ids = list(dict.fromkeys(args.controller or TUNABLE_IDS))
-    for cid in ids:
-        if cid not in TUNABLE_IDS:
-            raise InputError(f"cannot tune {cid!r}; tunable controllers: {', '.join(TUNABLE_IDS)}")
+    names = {cid: physical_recipe_for(cid)[0].controller_id for cid in ids}  # a user's class: its id, for --bound
     for cid in bounds:
-        if cid not in ids:
-            raise InputError(f"--bound names {cid!r}, which is not being tuned ({', '.join(ids)})")
+        if cid not in names.values():
+            raise InputError(f"--bound names {cid!r}, which is not being tuned ({', '.join(names.values())})")
+    bounds = {cid: bounds[names[cid]] for cid in ids if names[cid] in bounds}
     plant = plant_from_arguments(args)
     nominal = nominal_vehicles(plant, mode)
     constraints = Constraints(args.max_overshoot, args.max_deflection, args.min_phase_margin).checked(
