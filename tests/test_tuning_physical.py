@@ -244,3 +244,23 @@ def test_one_signed_gains_spanning_decades_are_searched_on_their_log_within_the_
     gains = np.array([to_gains(u) for u in corners])
     np.testing.assert_allclose(np.sort(gains, axis=0), np.vstack([lows, highs]), rtol=1e-12)
     assert box[2] == (-5.0, 5.0)  # a gain that may change sign stays linear
+
+
+def test_ideal_mode_tuning_reruns_alone_with_the_same_metrics(ideal):
+    # ideal mode: the controller at the physics rate (1 kHz), so a short window keeps the test short
+    objective = PhysicalObjective([Vehicle(ideal)], mode="ideal", duration_s=3.0, threads=2)
+    result = tune_physical("pd_i", objective, PAPER_PLANT, seed=0, popsize=3, maxiter=1)
+    assert result.feasible, result.reason
+    episode = _single_episode(result.controller, "ideal", duration_s=3.0)
+    _assert_same_metrics(result.outcome.metrics, episode.metrics_dict())
+
+
+def test_an_infeasible_tuning_exits_1_says_why_and_exports_nothing(tmp_path, capsys):
+    export = tmp_path / "none.json"
+    argv = ["tune", "--on", "realistic", "--controller", "pd_i", "--max-deflection", "0.001", "--popsize", "3",
+            "--maxiter", "1", "--duration", "3", "--json", "--export", str(export)]
+    assert cli.main(argv) == 1
+    captured = capsys.readouterr()
+    (row,) = json.loads(captured.out)["controllers"]
+    assert not row["feasible"] and row["params"] is None and "stern plane" in row["reason"]
+    assert "not written: no controller was tuned feasibly" in captured.err and not export.exists()

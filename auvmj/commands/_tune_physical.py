@@ -113,6 +113,9 @@ def run_physical(args: argparse.Namespace, bounds: dict) -> int:
         feasible = [r.controller for r in results if r.feasible]
         if feasible:
             write_export(opts["export"], feasible, model=nominal[0].model, mode=mode)
+        else:
+            print(f"auvmj {NAME}: --export {str(opts['export'])!r} not written: no controller was tuned feasibly",
+                  file=sys.stderr)
     if args.json:
         print_json(payload)
     else:
