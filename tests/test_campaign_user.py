@@ -106,3 +106,26 @@ def test_tf_takes_its_polynomials_from_the_base(campaign_dir):
         "[axes]", "[base.controller]\nnum = [-11.767936, -19.46887]\nden = [1.0, 0.0]\n[axes]")
     c = spec.loads(text, base_dir=campaign_dir)
     assert c.scenario(c.draw(0)).controller.make().describe() == "C(s) = (-11.7679 s - 19.4689) / (1 s)"
+
+
+def test_a_ray_job_ships_auvmj_controllers_each_file_and_each_users_package(campaign, tmp_path, monkeypatch):
+    """What runtime_env hands Ray (the shipping itself: tests/test_campaign_ray.py)."""
+    import auvmj
+    import controllers
+    from auvmj.campaign.execute import runtime_env
+    from controllers import resolve
+
+    package = tmp_path / "site" / "mypkg"
+    package.mkdir(parents=True)
+    (package / "__init__.py").write_text("")
+    (package / "ctl.py").write_text(EXAMPLES.read_text())
+    monkeypatch.syspath_prepend(str(tmp_path / "site"))
+    text = SPEC.replace('"mine.py:LeadLagI"]', '"mine.py:LeadLagI", "mypkg.ctl:LeadLagI", "controllers.pd:PD"]')
+    c = spec.loads(text, base_dir=Path(campaign.files[0]).parent)
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    env = runtime_env(c, str(scratch))
+    copy = scratch / (resolve.module_name(c.files[0]) + ".py")
+    assert env["py_modules"] == [str(Path(auvmj.__file__).parent), str(Path(controllers.__file__).parent),
+                                 str(copy), str(package)]
+    assert copy.read_text() == Path(c.files[0]).read_text()

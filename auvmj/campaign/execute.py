@@ -203,10 +203,11 @@ class RayBackend:
             scratch = tempfile.mkdtemp(prefix="auvmj-ray-")
             try:
                 env = None if campaign is None else runtime_env(campaign, scratch)
-                ray.init(address=address, include_dashboard=False, log_to_driver=False, runtime_env=env)
-            except (ConnectionError, ValueError, RuntimeError) as exc:
-                first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-                raise InputError(f"--ray {address}: cannot join the cluster: {first}") from None
+                try:
+                    ray.init(address=address, include_dashboard=False, log_to_driver=False, runtime_env=env)
+                except (ConnectionError, ValueError, RuntimeError) as exc:
+                    first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+                    raise InputError(f"--ray {address}: cannot join the cluster: {first}") from None
             finally:  # uploaded by ray.init
                 shutil.rmtree(scratch, ignore_errors=True)
         self.ray = ray
@@ -235,8 +236,12 @@ def runtime_env(campaign: Campaign, scratch: str) -> dict[str, Any]:
     import controllers
     from controllers import resolve
 
-    def directory(package) -> str:  # Ray takes paths here (module objects only in ray.init)
-        return os.path.dirname(package.__file__) if hasattr(package, "__path__") else package.__file__
+    def directory(package) -> str:  # a package's one directory, or a module's file
+        paths = list(getattr(package, "__path__", []))
+        if len(paths) > 1 or (not paths and not getattr(package, "__file__", None)):
+            raise InputError(f"controller package {package.__name__!r} cannot be shipped to Ray: it is not one "
+                             "directory or file (a namespace package); install it on the nodes")
+        return paths[0] if paths else package.__file__
 
     modules = [directory(auvmj), directory(controllers)]
     for ref in campaign.references:
@@ -246,8 +251,9 @@ def runtime_env(campaign: Campaign, scratch: str) -> dict[str, Any]:
         where, _ = parts
         if resolve.is_file_reference(where):
             copy = os.path.join(scratch, resolve.module_name(where) + ".py")
-            shutil.copyfile(where, copy)
-            modules.append(copy)
+            if copy not in modules:  # one file may hold several of the campaign's classes
+                shutil.copyfile(where, copy)
+                modules.append(copy)
         else:
             top = directory(importlib.import_module(where.split(".")[0]))
             if top not in modules:
