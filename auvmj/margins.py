@@ -248,33 +248,37 @@ def run_margins(controller_ids: Sequence, mode: str = "ideal", *, amplitude_rad:
 
 
 def _fmt(x: float | None, spec: str) -> str:
-    return "inf" if x is None else format(x, spec)
+    """``x`` in ``spec`` ('9.4g'); None (an infinite margin) as 'inf' in the same width."""
+    return f"{'inf':>{spec.split('.')[0]}}" if x is None else format(x, spec)
 
 
 def format_report(rows: Sequence[MarginsRow]) -> str:
     """The margins table: linear, physical and difference per controller."""
-    lines = [f"{'id':<6} {'mode':<9} {'side':<8} {'GM':>9} {'PM deg':>8} {'DM s':>8} {'w_gc':>8} {'w_pc':>8} "
+    w = max([6] + [len(r.id) for r in rows])  # a user's controller may have a longer id than the five
+    lines = [f"{'id':<{w}} {'mode':<9} {'side':<8} {'GM':>9} {'PM deg':>8} {'DM s':>8} {'w_gc':>8} {'w_pc':>8} "
              f"{'disk':>6} {'vector':>6}"]
     for r in rows:
         for side, m in (("linear", r.linear), ("physical", r.physical)):
-            lines.append(f"{r.id:<6} {r.mode:<9} {side:<8} {_fmt(m.gain_margin, '9.4g')} "
+            lines.append(f"{r.id:<{w}} {r.mode:<9} {side:<8} {_fmt(m.gain_margin, '9.4g')} "
                          f"{_fmt(m.phase_margin_deg, '8.3f')} {_fmt(m.delay_margin_s, '8.4f')} "
                          f"{_fmt(m.gain_crossover_rad_s, '8.4f')} {_fmt(m.phase_crossover_rad_s, '8.4f')} "
                          f"{'' if m.disk_margin is None else format(m.disk_margin, '6.3f'):>6} "
                          f"{_fmt(m.vector_margin, '6.3f')}")
         verdict = {True: "within tolerance", False: "OUT OF TOLERANCE", None: "reported (realistic)"}[r.within_tolerance]
         d = r.delta
-        lines.append(f"{'':<6} {'':<9} {'delta':<8} {_fmt(d['gain_margin'], '9.3g')} {_fmt(d['phase_margin_deg'], '8.3f')} "
+        lines.append(f"{'':<{w}} {'':<9} {'delta':<8} {_fmt(d['gain_margin'], '9.3g')} {_fmt(d['phase_margin_deg'], '8.3f')} "
                      f"{_fmt(d['delay_margin_s'], '8.4f')}  {verdict}; injection {r.measurement.amplitude_rad:g} rad, "
                      f"max step change {r.measurement.max_command_change_rad:.3g} rad "
                      f"(limit {r.measurement.rate_limit_step_rad:.3g})")
         for key, why in {**r.linear.reasons, **r.physical.reasons}.items():
             if key == "disk_margin":
                 continue
-            lines.append(f"{'':<6} {'':<9} note: {key}: {why}")
-    lines.append("The PD (K_pc > 0 on a plant of negative gain) closes a positive-feedback loop: L(0) < 0, its "
-                 "phase crossover is at w = 0, so its gain margin 1/|L(0)| says how far K_pc can grow before the "
-                 "static restoring moment is overcome; |L| < 1 everywhere, so phase and delay margins are infinite.")
+            lines.append(f"{'':<{w}} {'':<9} note: {key}: {why}")
+    if any(r.id == "pd" for r in rows):
+        lines.append("The PD (K_pc > 0 on a plant of negative gain) closes a positive-feedback loop: L(0) < 0, its "
+                     "phase crossover is at w = 0, so its gain margin 1/|L(0)| says how far K_pc can grow before the "
+                     "static restoring moment is overcome; |L| < 1 everywhere, so phase and delay margins are "
+                     "infinite.")
     tol = TOLERANCES
     lines.append(f"Ideal-mode tolerance: |PM difference| <= {tol['phase_margin_deg']:g} deg, gain and delay margins "
                  f"within {100 * tol['gain_margin']:g} %.")
