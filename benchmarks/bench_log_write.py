@@ -36,7 +36,7 @@ def synthetic_rows(steps: int) -> list[tuple[float, ...]]:
 
 def time_writer(rows, path: Path) -> tuple[float, float, int]:
     """(seconds in log_step calls, seconds in finish, file bytes)."""
-    with RunLogWriter(path, geometry=GEOMETRY, metadata=METADATA) as log:
+    with RunLogWriter(path, geometry=GEOMETRY, metadata=METADATA, overwrite=True) as log:  # the last repeat's
         log_step = log.log_step
         start = time.perf_counter()
         for row in rows:

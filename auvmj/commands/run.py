@@ -258,7 +258,8 @@ def run_live(args: argparse.Namespace, config, model):
     port = DEFAULT_PORT if args.port is None else args.port
     realtime = 1.0 if args.realtime is None else args.realtime
     with LiveView(host=host, port=port, realtime=realtime, wait_for_client=args.wait_for_client) as live:
-        pace = "as fast as it goes" if live.realtime == 0 else f"at {live.realtime:g} x real time"
+        pace = ("as fast as it goes" if live.realtime == 0 else "at real time" if live.realtime == 1
+                else f"at {live.realtime:g} x real time")
         print(f"auvmj {NAME}: live view on {live.url}, {pace} (Foxglove or Lichtblick: Open connection, "
               "Foxglove WebSocket)", file=sys.stderr, flush=True)
         if live.wait_for_client:
