@@ -295,3 +295,11 @@ def test_progress_shows_on_a_terminal_only(monkeypatch, capsys):
         shown = os.read(leader, 10000).decode()
     os.close(leader)
     assert "auvmj run: 100 %" in shown
+
+
+def test_step_and_tracking_windows_are_both_reported(capsys):
+    # 10 s run, step at 0, transient 2 s: the step metrics see 10 s, the tracking figures 8 s
+    assert main(["run", "--controller", "pd", "--duration", "10", "--control-rate", "100", "--json"]) == 0
+    metrics = json.loads(capsys.readouterr().out)["metrics"]
+    assert metrics["window_s"] == pytest.approx(10.0, abs=1e-9)
+    assert metrics["tracking_window_s"] == pytest.approx(8.0, abs=1e-9)
