@@ -93,7 +93,7 @@ class Timed:
 
 def open_loop(model, n: int, steps: int, threads: int) -> dict[str, float]:
     """One rollout call of ``steps`` steps for ``n`` episodes from trim under a constant command."""
-    m = mujoco.MjModel.from_xml_string(model.xml)
+    m = batch_module._compile(model)  # the model the engine steps (sensors and contacts off)
     datas = [mujoco.MjData(m) for _ in range(threads)]
     state0 = np.zeros((n, mujoco.mj_stateSize(m, FULL_PHYSICS)))
     control = np.full((n, steps, m.nu), 0.01)

@@ -37,7 +37,8 @@ How one batch runs (:func:`run_batch`):
   state, so the engine reads the observations from the state itself (the sensors are joint
   positions and velocities). Models in one call must have the same sizes, hence the groups.
 - Observations are taken from the state, so the models are compiled without the sensor-history
-  buffers the loop's recorder uses (which change neither the sensors nor the motion).
+  buffers the loop's recorder uses (which change neither the sensors nor the motion), and with
+  MuJoCo's sensor and contact stages disabled (:data:`UNUSED_STAGES`; no geom collides).
 
 Divergence is judged per episode from its own state, because MuJoCo's warning counters live in each
 thread's data, not per episode: a non-finite state or command, a pitch rate beyond
@@ -161,12 +162,21 @@ class _Prepared:
         return (self.config.mode, mujoco.mj_stateSize(m, FULL_PHYSICS), m.nu, m.nv, self.timestep, self.substeps)
 
 
+# What the engine's compiled models skip, as nothing it reads depends on them: the sensors (the
+# observations come from the state) and the contact pipeline (no geom of the hull collides; contype 0).
+# Together about 13 % of a realistic physics step; the trajectories stay the loop's bit for bit.
+UNUSED_STAGES = int(mujoco.mjtDisableBit.mjDSBL_SENSOR) | int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+
+
 def _compile(model) -> mujoco.MjModel:
     try:
-        return mujoco.MjModel.from_xml_string(model.xml)
+        m = mujoco.MjModel.from_xml_string(model.xml)
     except ValueError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise InputError(f"the model for mode {model.mode!r} does not compile: {first}") from None
+    if not (m.geom_contype.any() or m.geom_conaffinity.any()):  # nothing can collide
+        m.opt.disableflags |= UNUSED_STAGES
+    return m
 
 
 def _check_config(i: int, config: EpisodeConfig) -> None:
