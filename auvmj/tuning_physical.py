@@ -186,6 +186,7 @@ def plant_map(model, mode: str) -> tuple[np.ndarray, np.ndarray, float]:
     from scipy.linalg import expm
 
     from auvmj.calibration import _sampled_pitch_model
+    from auvmj.linear.loop import plant_matrices
     from auvmj.sim.environment import default_control_rate_hz, substeps
 
     dt = model.timestep
@@ -194,12 +195,12 @@ def plant_map(model, mode: str) -> tuple[np.ndarray, np.ndarray, float]:
         c = model.params.coefficients
         ad, bd = _sampled_pitch_model(c.a1, c.a0, c.b, dt)
         return ad, bd, period
-    p, tau = model.plant, model.params.servo_time_constant_s
-    aug = np.zeros((4, 4))
-    aug[:3, :3] = [[0.0, 1.0, 0.0], [-p.a0, -p.a1, p.b], [0.0, 0.0, -1.0 / tau]]
-    aug[2, 3] = 1.0 / tau
+    a, b = plant_matrices(model.plant, model.params.servo_time_constant_s)
+    n = a.shape[0]
+    aug = np.zeros((n + 1, n + 1))  # exp([[A, B], [0, 0]] T): the exact zero-order-hold map
+    aug[:n, :n], aug[:n, n:] = a, b
     m = expm(aug * period)
-    return m[:3, :3], m[:3, 3], period
+    return m[:n, :n], m[:n, n], period
 
 
 def phase_margin_deg(controller: Controller, model, mode: str, cached_map=None) -> float | None:

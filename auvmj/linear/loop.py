@@ -73,21 +73,23 @@ MARGIN_KEYS = ("gain_margin", "phase_margin_deg", "delay_margin_s", "gain_crosso
                "phase_crossover_rad_s", "disk_margin", "vector_margin")
 
 
+def plant_matrices(plant: PitchPlant = PAPER_PLANT, servo_time_constant_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of the continuous plant, state (theta, q) and, with a first-order servo lag (> 0), the
+    plane angle after them; input the stern-plane command u (rad)."""
+    b, a1, a0 = plant.b, plant.a1, plant.a0
+    if servo_time_constant_s > 0.0:
+        tau = servo_time_constant_s
+        return (np.array([[0.0, 1.0, 0.0], [-a0, -a1, b], [0.0, 0.0, -1.0 / tau]]),
+                np.array([[0.0], [0.0], [1.0 / tau]]))
+    return np.array([[0.0, 1.0], [-a0, -a1]]), np.array([[0.0], [b]])
+
+
 def plant_state_space(plant: PitchPlant = PAPER_PLANT, servo_time_constant_s: float = 0.0):
     """Continuous plant: stern-plane command u in, (theta, q) out; with a first-order servo lag if > 0."""
     import control
 
-    b, a1, a0 = plant.b, plant.a1, plant.a0
-    if servo_time_constant_s > 0.0:
-        tau = servo_time_constant_s
-        a = [[0.0, 1.0, 0.0], [-a0, -a1, b], [0.0, 0.0, -1.0 / tau]]
-        bm = [[0.0], [0.0], [1.0 / tau]]
-        c = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
-    else:
-        a = [[0.0, 1.0], [-a0, -a1]]
-        bm = [[0.0], [b]]
-        c = [[1.0, 0.0], [0.0, 1.0]]
-    return control.ss(a, bm, c, np.zeros((2, 1)))
+    a, bm = plant_matrices(plant, servo_time_constant_s)
+    return control.ss(a, bm, np.eye(2, a.shape[0]), np.zeros((2, 1)))
 
 
 def feedback_path(discrete_controller):
