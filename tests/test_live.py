@@ -202,11 +202,15 @@ def test_bad_live_flags_are_one_error_line(capsys, args, expected):
 
 def test_ctrl_c_while_waiting_for_a_client_stops_cleanly(tmp_path):
     p = start_cli(*RUN, "--log", "run.mcap", "--live", "--port", "0", "--wait-for-client", cwd=tmp_path)
-    stderr = StderrLines(p)
-    port = int(stderr.wait_for(r"live view on ws://127\.0\.0\.1:(\d+)").group(1))
-    stderr.wait_for("waiting for a client")
-    os.kill(p.pid, signal.SIGINT)
-    p.wait(timeout=120)
+    try:  # a failing wait must not leave the server running
+        stderr = StderrLines(p)
+        port = int(stderr.wait_for(r"live view on ws://127\.0\.0\.1:(\d+)").group(1))
+        stderr.wait_for("waiting for a client")
+        os.kill(p.pid, signal.SIGINT)
+        p.wait(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
     err = stderr.text()
     assert p.returncode == 130, err
     assert "Traceback" not in err and err.strip().splitlines()[-1] == "auvmj run: interrupted"
