@@ -447,8 +447,10 @@ def build_model(
 
 
 def _f(x: float) -> str:
-    """Fixed, round-trippable-enough number format: the file must be byte-identical run to run."""
-    return format(float(x), ".12g")
+    """The shortest text that reads back as the same float64 (Python's repr): the file is byte-identical
+    run to run and holds exactly the values the code computed (12 digits put the deflection limit
+    4e-13 rad off the vehicle description's)."""
+    return repr(float(x))
 
 
 def _v(xs) -> str:

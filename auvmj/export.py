@@ -12,7 +12,10 @@ and reproduces ``DiscreteController.step`` to 1e-12, saturated or not; the sums'
       u_free = C x_k + D w_k
       u_k    = min(max(u_free, -limit), +limit)
       x_k+1  = A x_k + B w_k, except (anti-windup: conditional integration, integral controllers only)
-               when u_k != u_free and (C x_k+1 + D w_k - u_free) (u_free - u_k) > 0: then x_k+1 = x_k
+               when u_k != u_free and sum_{j in H} C_j (x_k+1,j - x_k,j) (u_free - u_k) > 0:
+               then x_k+1,j = x_k,j for every j in H
+      H = anti_windup.held_states: the integrator's index (every built-in integral controller), or
+          every state for a realisation that names no integrator
 
 - limits: the stern plane's deflection limit (rad) on the command, and for information the servo the
   gains were tuned with (its rate limit and lag act in the actuator, not in this law).
@@ -30,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-FORMAT = "auvmj.controller/1"
+FORMAT = "auvmj.controller/2"  # /2: anti-windup holds the states listed in anti_windup.held_states (/1: all)
 
 
 def controller_export(controller, *, control_period_s: float, deflection_limit_rad: float, anti_windup: bool = True,
@@ -64,11 +67,12 @@ def controller_export(controller, *, control_period_s: float, deflection_limit_r
         "equations": [
             "u_free = C x + D w, w = [r, theta, q]",
             "u = min(max(u_free, -deflection_rad), deflection_rad)",
-            "x_next = A x + B w; with anti_windup, x_next = x when u != u_free and "
-            "(C x_next + D w - u_free) * (u_free - u) > 0",
+            "x_next = A x + B w; with anti_windup, x_next[j] = x[j] for j in held_states when u != u_free "
+            "and sum(C[j] * (x_next[j] - x[j]) for j in held_states) * (u_free - u) > 0",
         ],
         "limits": {"deflection_rad": float(deflection_limit_rad)},
-        "anti_windup": {"enabled": dc.anti_windup, "method": "conditional integration" if dc.anti_windup else None},
+        "anti_windup": {"enabled": dc.anti_windup, "method": "conditional integration" if dc.anti_windup else None,
+                        "held_states": list(dc.held_states) if dc.anti_windup else []},
         "initial_state": [0.0] * n,
     }
     if servo is not None:
@@ -99,6 +103,7 @@ def run_export(entry: dict, r: np.ndarray, theta: np.ndarray, q: np.ndarray) -> 
     a, b, c, d = (np.array(ss[k], float) for k in ("A", "B", "C", "D"))
     limit = entry["limits"]["deflection_rad"]
     aw = entry["anti_windup"]["enabled"]
+    held = np.array(entry["anti_windup"]["held_states"], int)
     x = np.array(entry["initial_state"], float)
     out = np.empty(len(r))
     for k, w in enumerate(zip(r, theta, q)):
@@ -107,8 +112,8 @@ def run_export(entry: dict, r: np.ndarray, theta: np.ndarray, q: np.ndarray) -> 
         u = min(max(u_free, -limit), limit)
         if x.size:
             x_next = a @ x + b @ w
-            if aw and u != u_free and ((c @ x_next + d @ w) - u_free) * (u_free - u) > 0.0:
-                x_next = x
+            if aw and u != u_free and (c[held] @ (x_next[held] - x[held])) * (u_free - u) > 0.0:
+                x_next[held] = x[held]
             x = x_next
         out[k] = u
     return out

@@ -13,6 +13,11 @@ controllers in turn across the batch, 1 deg steps:
                       against the dm_control episode loop (EpisodeRunner.run).          target >= 3x
   thread_scaling      realistic mode: run_batch on 2 threads against 1.                 target >= 1.7x
 
+Beside speedup_vs_loop, the bound on it: bare stepping, ``mujoco.mj_step(model, data, nstep)`` in C
+on one thread with nothing recorded, of the model the engine steps (``bare_step_us``). No engine that
+steps this model with MuJoCo can cost less per step, so loop / bare (``speedup_vs_loop_bound``) is
+the largest speedup against the dm_control loop that any such engine could reach.
+
 On several threads the engine splits the episodes into one part per thread, each run start to end on
 its own thread (``SPLIT_ACROSS_THREADS``); the same figures are also measured with the earlier design,
 rollout's own thread pool stepping every episode at every control period ("pool"), side by side.
@@ -105,6 +110,18 @@ def open_loop(model, n: int, steps: int, threads: int) -> dict[str, float]:
         return {"total": time.perf_counter() - t0, "cpu": time.process_time() - c0}
 
 
+def bare_stepping(model, steps: int) -> dict[str, float]:
+    """``steps`` physics steps in one ``mj_step(nstep=steps)`` call, one episode, constant command: what
+    stepping costs with no Python, recording or controller at all (the floor under any engine)."""
+    m = batch_module._compile(model)  # the model the engine steps (sensors and contacts off)
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    d.ctrl[0] = 0.01
+    t0, c0 = time.perf_counter(), time.process_time()
+    mujoco.mj_step(m, d, nstep=steps)
+    return {"total": time.perf_counter() - t0, "cpu": time.process_time() - c0}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
@@ -127,7 +144,7 @@ def main() -> None:
     runner.run()
 
     rows: dict[str, list] = {k: [] for k in ("real", "real_pool", "real_open", "real_1", "real_open_1", "ideal",
-                                             "ideal_pool", "ideal_open", "loop")}
+                                             "ideal_pool", "ideal_open", "loop", "bare")}
     for _ in range(args.repeats):  # interleaved, so that a noisy machine hits all of them alike
         rows["real"].append(timed(real_cfg, realistic, threads))
         rows["real_pool"].append(timed(real_cfg, realistic, threads, split=False))
@@ -141,6 +158,8 @@ def main() -> None:
         for _ in range(3):
             runner.run()
         rows["loop"].append({"total": (time.perf_counter() - t0) / 3, "cpu": (time.process_time() - c0) / 3})
+        rows["bare"].append(min((bare_stepping(realistic, round(loop_dur / dt)) for _ in range(3)),
+                                key=lambda r: r["total"]))
 
     def med(key: str, part: str | None = None) -> float:
         return statistics.median(r if part is None else r[part] for r in rows[key])
@@ -162,6 +181,7 @@ def main() -> None:
 
     loop_us = 1e6 * med("loop", "total") / round(loop_dur / dt)
     loop_cpu_us = 1e6 * med("loop", "cpu") / round(loop_dur / dt)
+    bare_us = 1e6 * med("bare", "total") / round(loop_dur / dt)
     one = figures("real_1", "real_open_1", real_steps, real_n, real_dur)
     result = {
         "threads": threads,
@@ -180,6 +200,9 @@ def main() -> None:
         "cpu_speedup_vs_loop": loop_cpu_us * real_steps
         / (1e6 * (med("real_1", "cpu_loop") + med("real_1", "metrics"))),
         "thread_scaling": med("real_1", "loop") / med("real", "loop"),
+        # the floor: bare mj_step(nstep) in C, one thread, nothing recorded; and the speedup it allows
+        "bare_step_us": bare_us,
+        "speedup_vs_loop_bound": loop_us / bare_us,
         "repeats": args.repeats,
     }
     if args.json:
@@ -197,6 +220,9 @@ def main() -> None:
               f"({f['ratio_to_rollout_with_metrics']:.2f}x with metrics, CPU time {f['cpu_ratio_to_rollout']:.2f}x)")
     print(f"dm_control loop, realistic, one episode: {loop_us:.3f} us per physics step; speedup in CPU time "
           f"{result['cpu_speedup_vs_loop']:.2f}x")
+    print(f"bare stepping, mj_step(nstep) in C, one thread, nothing recorded: {bare_us:.3f} us per physics step; "
+          f"the dm_control loop costs {result['speedup_vs_loop_bound']:.2f}x that, the most any engine stepping "
+          f"this model could gain on it")
     print(f"thread scaling with the pool instead: {result['pool']['thread_scaling']:.2f}x")
     r, i = result["realistic_100hz"], result["ideal_physics_rate"]
     headline = {"realistic_100hz": r["ratio_to_rollout"], "ideal_physics_rate": i["ratio_to_rollout"],

@@ -6,7 +6,8 @@ with zeros to the largest order in the bank, so PD-I, I-PD, I-1st, I-2nd and PD 
 one update. The arithmetic is the per-sample controller's, operation for operation: the output
 ``C x + D w`` and the next state ``A x + B w`` are summed in the same order (a padded term adds
 ``0.0 * 0.0``, which changes no sum), the output is clipped to the limit, and the conditional-
-integration anti-windup holds the state exactly where ``DiscreteController.step`` would. So the
+integration anti-windup holds each controller's integrator (or, where its realisation names none, its
+whole state) exactly where ``DiscreteController.step`` would. So the
 bank's commands equal the per-sample controller's bit for bit (``tests/test_batch.py``).
 
 Inputs per sample are arrays of N: reference r (rad), measured pitch theta (rad), pitch rate q
@@ -39,6 +40,7 @@ class DiscreteControllerBank:
         m = np.zeros((1 + order, order + 3, n))
         self._limit = np.full(n, np.inf)
         self._anti_windup = np.zeros(n, dtype=bool)
+        self._held = np.zeros((order, n), dtype=bool)  # the states anti-windup holds, per controller
         for e, dc in enumerate(controllers):
             k = dc._n
             if k:
@@ -49,6 +51,7 @@ class DiscreteControllerBank:
             if dc.limit is not None:
                 self._limit[e] = dc.limit
             self._anti_windup[e] = dc.anti_windup
+            self._held[list(dc.held_states), e] = True
         self._m = m
         self.controllers = list(controllers)
         self.reset()
@@ -64,6 +67,7 @@ class DiscreteControllerBank:
         """Keep only the controllers where the boolean array ``keep`` is true, states and all."""
         x, saturated = self._x[:, keep], self.saturated[keep]
         self._m, self._limit, self._anti_windup = self._m[..., keep], self._limit[keep], self._anti_windup[keep]
+        self._held = self._held[:, keep]
         self.controllers = [c for c, k in zip(self.controllers, keep) if k]
         self.size = len(self.controllers)
         self.reset()
@@ -87,10 +91,14 @@ class DiscreteControllerBank:
         if o:
             hold = saturated & self._anti_windup
             if hold.any():
-                w[:o] = x_next  # the output the next state would give, for the same inputs
-                u_next = np.multiply(self._m[0], w, out=self._product[0]).sum(axis=0)
+                held = self._held
+                # the held states' share of the next output, summed over the states in order as
+                # DiscreteController does (a state not held adds 0.0)
+                change = np.where(held, x_next - self._x, 0.0)
+                pushed = np.multiply(self._m[0, :o], change).sum(axis=0)
                 beyond = u_free - u  # > 0: above the upper stop
-                hold &= (u_next - u_free) * beyond > 0.0
-                x_next[:, hold] = self._x[:, hold]  # the update would wind the state further into saturation
+                hold &= pushed * beyond > 0.0  # the update would wind the integrator further into saturation
+                restore = held & hold
+                x_next[restore] = self._x[restore]
             self._x = x_next
         return u

@@ -38,12 +38,31 @@ class TwoDof:
 
 @dataclass(frozen=True)
 class StateSpace:
-    """x' = A x + B [r, theta, q]; delta_cmd = C x + D [r, theta, q] (continuous time)."""
+    """x' = A x + B [r, theta, q]; delta_cmd = C x + D [r, theta, q] (continuous time).
+
+    ``integrator``: the index of the state that is the controller's integrator, a pure integral of
+    its inputs (its row and column of A are zero), or None. Anti-windup holds that state alone while
+    the command is saturated (:mod:`controllers.discrete`); the rest of the controller's dynamics go
+    on. A realisation of an integral controller that names no integrator has its whole state held.
+    """
 
     a: np.ndarray
     b: np.ndarray
     c: np.ndarray
     d: np.ndarray
+    integrator: int | None = None
+
+    def __post_init__(self) -> None:
+        i = self.integrator
+        if i is None:
+            return
+        n = self.order
+        if not (isinstance(i, int) and 0 <= i < n):
+            raise InputError(f"StateSpace.integrator must be a state index in 0..{n - 1}, got {i!r}")
+        a = np.asarray(self.a)
+        if np.any(a[i, :] != 0.0) or np.any(a[:, i] != 0.0):
+            raise InputError(f"StateSpace.integrator = {i}: that state is no pure integrator (row and column "
+                             f"{i} of A must be zero, got row {a[i, :].tolist()}, column {a[:, i].tolist()})")
 
     @property
     def order(self) -> int:
@@ -54,9 +73,37 @@ INPUTS = ("r", "theta", "q")
 
 
 def unity_feedback_state_space(num, den) -> StateSpace:
-    """State space of u = C(s) (r - theta) for a proper C = num/den."""
+    """State space of u = C(s) (r - theta) for a proper C = num/den.
+
+    With a simple pole at s = 0 (integral action), the parallel form C(s) = k_I / s + R(s): state 0
+    is the integrator x_I' = e with output weight k_I = num(0) / den'(0), den = den' s, and R =
+    (num - k_I den') / (s den') (exact: its numerator vanishes at s = 0) in controllable canonical
+    form on states 1... Anti-windup then holds the integral of the error alone, not the compensator's
+    own dynamics (holding a whole companion-form state froze an I-second-order compensator's command
+    at the stop). Otherwise the controllable canonical form of C.
+    """
     from auvmj.linear.response import companion
 
+    num = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f")
+    den = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
+    if den.size >= 2 and den[-1] == 0.0 and den[-2] != 0.0 and num.size and num.size <= den.size:
+        den_rest = den[:-1]  # den = den_rest * s
+        k_i = float(num[-1] / den_rest[-1])
+        remainder = np.concatenate([np.zeros(den.size - num.size), num]) - k_i * np.concatenate([[0.0], den_rest])
+        ar, br, cr, dr = companion(remainder[:-1], den_rest)  # remainder[-1] = num(0) - k_I den'(0) = 0: / s
+        n = 1 + ar.shape[0]
+        a = np.zeros((n, n))
+        a[1:, 1:] = ar
+        b1 = np.zeros((n, 1))
+        b1[0, 0] = 1.0
+        b1[1:, :] = br
+        return StateSpace(
+            a=a,
+            b=np.hstack([b1, -b1, np.zeros_like(b1)]),
+            c=np.hstack([[[k_i]], cr]),
+            d=np.array([[dr, -dr, 0.0]]),
+            integrator=0,
+        )
     a, b, c, d = companion(num, den)
     return StateSpace(
         a=a,

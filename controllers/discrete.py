@@ -7,9 +7,12 @@ exact summation of trapezoids). The loop samples (r, theta, q) at t_k, outputs d
 holds it until t_k+1 (zero-order hold).
 
 Anti-windup (integral controllers only): conditional integration. While the command is saturated,
-the state update is skipped whenever it would drive the unsaturated command further beyond the
-limit, so the integrator does not charge up while the stern plane is against its stop. It can be
-switched off to show what windup does.
+the integrator's update is skipped whenever it would drive the unsaturated command further beyond
+the limit, so the integral does not charge up while the stern plane is against its stop; the
+controller's other states (a compensator's own poles, a derivative filter) go on. The integrator is
+the state the realisation names (``StateSpace.integrator``: the parallel form k_I / s + R(s) of
+every built-in integral controller); a realisation that names none has its whole state held. It can
+be switched off to show what windup does.
 """
 
 from __future__ import annotations
@@ -102,6 +105,9 @@ class DiscreteController:
         self._cd = list(map(float, np.atleast_2d(cd)[0])) if ss.order else []
         self._dd = list(map(float, np.atleast_2d(dd)[0]))
         self._n = ss.order
+        # The states anti-windup holds: the integrator alone, or the whole state when none is named.
+        # Tustin keeps a decoupled integrator decoupled (Ad's row and column for it are the identity's).
+        self.held_states = (ss.integrator,) if ss.integrator is not None else tuple(range(ss.order))
         self.reset()
 
     def reset(self) -> None:
@@ -132,7 +138,10 @@ class DiscreteController:
             ]
             if self.saturated and self.anti_windup:
                 beyond = u_free - u  # > 0: above the upper stop
-                if (self._output(x_next, w) - u_free) * beyond > 0.0:
-                    x_next = x  # hold: the update would wind the state further into saturation
+                cd, held = self._cd, self.held_states
+                pushed = sum(cd[j] * (x_next[j] - x[j]) for j in held)  # the held states' share of the next output
+                if pushed * beyond > 0.0:  # the update would wind the integrator further into saturation
+                    for j in held:
+                        x_next[j] = x[j]
             self._x = x_next
         return u

@@ -41,4 +41,5 @@ class IPD(Controller):
             b=np.array([[self.K_i, -self.K_i, 0.0]]),
             c=np.ones((1, 1)),
             d=np.array([[0.0, -self.K_pc, -self.K_d]]),
+            integrator=0,
         )

@@ -70,3 +70,87 @@ def test_bad_sample_time_and_limit():
 def test_ideal_pd_runs_with_its_filter():
     dc = DiscreteController(make("pd"), 1e-3)
     assert dc.controller.N == 20.0
+
+
+# --- the integrator as its own state: what anti-windup holds ------------------------------------
+
+INTEGRAL_IDS = [cid for cid in CONTROLLER_IDS if make(cid).integral]
+
+
+@pytest.mark.parametrize("cid", INTEGRAL_IDS)
+def test_integral_controllers_realise_their_law_with_a_named_integrator(cid):
+    import control
+
+    c = make(cid)
+    ss = c.state_space()
+    assert ss.integrator is not None
+    i = ss.integrator
+    assert not ss.a[i, :].any() and not ss.a[:, i].any()  # a pure integral of the inputs
+    # the realisation is the controller's law: python-control's ss2tf of each input channel
+    sys = control.ss(ss.a, ss.b, ss.c, ss.d)
+    c_r, c_theta = c.transfer_functions()
+    s = 1j * np.array([0.05, 0.7, 3.0, 40.0])  # rad/s, away from the pole at 0
+    assert sys(s)[0, 0] == pytest.approx(c_r(s), rel=1e-9)
+    q_channel = sys(s)[0, 2] * s  # q = s theta: the rate input's share of the theta channel
+    assert sys(s)[0, 1] + q_channel == pytest.approx(-c_theta(s), rel=1e-9)
+
+
+def test_parallel_form_of_a_user_transfer_function_with_integral_action():
+    from controllers.base import unity_feedback_state_space
+
+    num, den = [2.0, 3.0, 5.0], [1.0, 4.0, 6.0, 0.0]  # (2 s^2 + 3 s + 5) / (s (s^2 + 4 s + 6))
+    ss = unity_feedback_state_space(num, den)
+    assert ss.integrator == 0 and ss.c[0, 0] == pytest.approx(5.0 / 6.0)  # k_I = num(0) / den'(0)
+    import control
+
+    s = 1j * np.array([0.1, 1.0, 10.0])
+    assert control.ss(ss.a, ss.b, ss.c, ss.d)(s)[0, 0] == pytest.approx(control.tf(num, den)(s), rel=1e-12)
+    # a double integrator has no single integrator state: the whole state is held
+    assert unity_feedback_state_space([1.0, 1.0], [1.0, 0.0, 0.0]).integrator is None
+    assert DiscreteController(make("tf", num=(1.0, 1.0), den=(1.0, 0.0, 0.0)), 0.01).held_states == (0, 1)
+
+
+def test_a_state_named_integrator_must_be_one():
+    from controllers.base import StateSpace
+
+    with pytest.raises(InputError, match="no pure integrator"):
+        StateSpace(a=np.array([[-1.0]]), b=np.ones((1, 3)), c=np.ones((1, 1)), d=np.zeros((1, 3)), integrator=0)
+    with pytest.raises(InputError, match="state index"):
+        StateSpace(a=np.zeros((1, 1)), b=np.ones((1, 3)), c=np.ones((1, 1)), d=np.zeros((1, 3)), integrator=2)
+
+
+@pytest.mark.parametrize("cid", ["i_1st", "i_2nd"])
+def test_anti_windup_holds_the_integrator_and_lets_the_compensator_settle(cid):
+    """A holdable step whose transient saturates reaches its reference with anti-windup on.
+
+    Holding a compensator's whole state froze its command at the stop: the I-second-order one then
+    stayed on the stop for good, its pitch 15 % off the reference, while without anti-windup it
+    reached it. Holding only the integrator, the compensator's poles go on settling."""
+    limit = np.deg2rad(25.0)
+    amplitude = np.deg2rad(2.7)  # holdable: the largest holdable pitch is 25 deg * 1.70 / 14.8 = 2.87 deg
+    dc = DiscreteController(make(cid), 1e-2, limit=limit)
+    t, theta, delta = _simulate(dc, amplitude, 15.0, 1e-2)
+    assert np.max(np.abs(delta)) == pytest.approx(limit)  # the transient does saturate
+    m = signal_metrics(t, theta, amplitude=amplitude, u=delta)
+    assert abs(m.steady_state_error) < 1e-3 and np.abs(delta[-100:]).max() < limit - 1e-3
+    _, wound, _ = _simulate(DiscreteController(make(cid), 1e-2, limit=limit, anti_windup=False), amplitude, 15.0, 1e-2)
+    assert m.overshoot_pct <= signal_metrics(t, wound, amplitude=amplitude).overshoot_pct + 1e-9
+
+
+def test_the_whole_state_hold_of_the_old_realisation_locks_the_i_2nd_at_its_stop():
+    """The failure the parallel form removes, shown on the companion form (the integrator unnamed)."""
+    from controllers.base import StateSpace
+
+    class Companion(type(make("i_2nd"))):
+        def state_space(self):
+            ss = super().state_space()
+            from auvmj.linear.response import companion
+
+            a, b, c, d = companion(*self.error_law())
+            return StateSpace(a=a, b=np.hstack([b, -b, 0 * b]), c=c, d=np.array([[d, -d, 0.0]]))
+
+    limit, amplitude = np.deg2rad(25.0), np.deg2rad(2.7)
+    dc = DiscreteController(Companion(), 1e-2, limit=limit)
+    assert dc.held_states == (0, 1, 2)
+    _, theta, delta = _simulate(dc, amplitude, 15.0, 1e-2)
+    assert abs(delta[-1]) == pytest.approx(limit) and abs(theta[-1] - amplitude) > 0.05 * amplitude
