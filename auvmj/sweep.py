@@ -10,7 +10,8 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 
 from auvmj.defaults import DEFAULT_AMPLITUDES_DEG
 from auvmj.errors import InputError
@@ -31,6 +32,7 @@ class SweepRow:
     delta: dict[str, float | None]
     saturated: bool
     holdable: bool
+    signals: dict = field(default_factory=dict, repr=False)  # the episode's recorded signals (for the plot)
 
     def to_json(self) -> dict:
         return {
@@ -79,8 +81,52 @@ def amplitude_sweep(
     rows = []
     for a, ep in zip(amplitudes_rad, episodes):
         lin = linear.metrics(amplitude=a)
-        rows.append(SweepRow(a, lin, ep.metrics, metric_deltas(lin, ep.metrics), ep.saturated, abs(a) <= largest))
+        rows.append(SweepRow(a, lin, ep.metrics, metric_deltas(lin, ep.metrics), ep.saturated, abs(a) <= largest,
+                             signals=ep.signals))
     return rows
+
+
+def plot_sweep(rows: list[SweepRow], controller: Controller, path: str | Path, *, plant, mode: str,
+               limit_rad: float, largest_rad: float) -> Path:
+    """A PNG: each step's pitch over its amplitude beside the linear response on ``plant`` (which
+    every amplitude shares), and each step's stern-plane command against the deflection limit."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from auvmj.linear.plotting import save_png
+    from auvmj.linear.response import tf_step
+
+    deg = math.degrees(1.0)
+    fig, (ax_theta, ax_delta) = plt.subplots(1, 2, figsize=(12, 4.4), sharex=True)
+    t_end = max(float(r.signals["t"][-1]) for r in rows)
+    n = 3001
+    dt = t_end / (n - 1)
+    t = np.arange(n) * dt
+    loop = close_loop(plant, controller)
+    ax_theta.plot(t, tf_step(loop.theta_num, loop.den, dt, n), "k--", lw=1.2, label="linear G(s), any step")
+    command = close_loop(plant, controller.realisable())
+    colours = plt.cm.viridis(np.linspace(0.0, 0.9, len(rows)))
+    for r, colour in zip(rows, colours):
+        s, a = r.signals, r.amplitude_rad
+        label = f"{math.degrees(a):g} deg" + ("" if r.holdable else ", not holdable") + (", saturated" if r.saturated else "")
+        ax_theta.plot(s["t"], s["theta"] / a, color=colour, lw=1.1, label=label)
+        ax_delta.plot(s["t"], deg * s["delta_cmd"], color=colour, lw=1.1, label=label)
+        ax_delta.plot(t, deg * a * tf_step(command.delta_num, command.den, dt, n), color=colour, lw=0.8, ls="--")
+    ax_theta.axhline(1.0, color="0.7", lw=0.8)
+    for sign in (1, -1):
+        ax_delta.axhline(sign * deg * limit_rad, color="r", lw=0.8, ls=":")
+    ax_theta.set_ylabel("pitch / step amplitude")
+    ax_delta.set_ylabel("stern-plane command (deg)")
+    ax_theta.set_title(f"{controller.id}, {mode} mode (largest holdable pitch {deg * largest_rad:.3g} deg)", fontsize=10)
+    ax_delta.set_title(f"command (dashed: linear; dotted: the {deg * limit_rad:.3g} deg limit)", fontsize=10)
+    for ax in (ax_theta, ax_delta):
+        ax.grid(alpha=0.3)
+        ax.set_xlabel("time (s)")
+    ax_theta.legend(fontsize=7, loc="lower right")
+    return save_png(fig, path, dpi=110)
 
 
 def format_sweep(rows: list[SweepRow], controller: Controller, mode: str, largest_rad: float) -> str:

@@ -33,3 +33,24 @@ def test_sweep_cli(capsys):
     assert out["controller"] == "i_2nd" and len(out["rows"]) == 1
     assert main(["sweep", "--controller", "i_2nd", "--amplitudes-deg", "0"]) == 2
     assert "non-zero" in capsys.readouterr().err
+
+
+def test_sweep_plot_is_written_and_its_path_checked_first(tmp_path, capsys):
+    png = tmp_path / "sweep.png"
+    assert main(["sweep", "--controller", "i_1st", "--amplitudes-deg", "1", "2.6", "--duration", "4",
+                 "--plot", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    assert f"wrote {png}" in capsys.readouterr().err
+    assert main(["sweep", "--controller", "i_1st", "--plot", str(tmp_path / "sweep.txt")]) == 2
+    assert "--plot" in capsys.readouterr().err and not (tmp_path / "sweep.txt").exists()
+
+
+def test_a_saturated_holdable_step_reaches_its_reference_with_anti_windup():
+    """On the realistic vehicle, the I-second-order compensator's 2.5 deg step (holdable: the largest
+    is 2.87 deg) saturates in its transient; with the integrator alone held it still settles on the
+    reference, as the unsaturated steps do (holding the whole state had left it on the stop)."""
+    a = math.radians(2.5)
+    row, = amplitude_sweep(make("i_2nd"), [a], mode="realistic", duration_s=15.0)
+    assert row.saturated and row.holdable
+    assert abs(row.physical.steady_state_error) < 1e-3 and row.physical.settled
+    assert row.physical.final_value == pytest.approx(a, rel=1e-3)

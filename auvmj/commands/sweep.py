@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from auvmj.commands._common import (
     CONTROLLER_HELP,
@@ -36,6 +37,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=15.0, metavar="S", help="episode length (s, default 15)")
     parser.add_argument("--no-anti-windup", action="store_true", help="let the integrators wind up")
     add_set_argument(parser)
+    parser.add_argument("--plot", default=None, metavar="PNG",
+                        help="also draw each step's pitch over its amplitude and its command against the limit")
     add_engine_arguments(parser)
     add_json_argument(parser)
 
@@ -48,12 +51,23 @@ def run(args: argparse.Namespace) -> int:
     if others:
         raise InputError(f"--set names {others[0]!r} but the sweep is of {args.controller!r}")
     amplitudes = [step_from_degrees("--amplitudes-deg", a) for a in args.amplitudes_deg]
+    if args.plot is not None:  # checked before the first simulation
+        from auvmj.outputs import check_output_file
+
+        check_output_file(args.plot, flag="--plot", suffix=".png", make_parents=True)
     rows = amplitude_sweep(
         controller, amplitudes, mode=args.mode, duration_s=args.duration, anti_windup=not args.no_anti_windup,
         progress=progress_printer(NAME, quiet=args.json), **engine_options(args),
         names={"duration_s": "--duration", "allow_unstable": "auvmj run --allow-unstable"},
     )
-    largest = max_holdable_pitch_rad(build_model(mode=args.mode))
+    model = build_model(mode=args.mode)
+    largest = max_holdable_pitch_rad(model)
+    if args.plot is not None:
+        from auvmj.sweep import plot_sweep
+
+        written = plot_sweep(rows, controller, args.plot, plant=model.plant, mode=args.mode,
+                             limit_rad=model.deflection_limit_rad, largest_rad=largest)
+        print(f"wrote {written}", file=sys.stderr, flush=True)
     if args.json:
         print_json({"controller": controller.id, "mode": args.mode, "largest_holdable_pitch_rad": largest,
                     "rows": [r.to_json() for r in rows]})
