@@ -66,4 +66,4 @@ def test_run_all_controllers_under_one_scenario(capsys):
         if isinstance(value, float):
             assert rows[3]["metrics"][key] == pytest.approx(value, rel=1e-6, abs=1e-12), key
     assert main(["run", "--controller", "all", "--log", "x.mcap"]) == 2
-    assert "not all" in capsys.readouterr().err
+    assert "not several or all" in capsys.readouterr().err

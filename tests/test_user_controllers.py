@@ -269,3 +269,70 @@ def test_tune_on_the_vehicle_searches_a_user_class_and_its_gains_rerun_in_run(tm
                      "--step-time", "0", "--json"]) == 0
     rerun = json.loads(capsys.readouterr().out)["metrics"]
     assert rerun["itae"] == pytest.approx(row["itae"], rel=1e-12)
+
+
+def test_run_several_controllers_each_row_equals_its_own_run(files, capsys):
+    """``--controller all`` beside a user's linear class, a Python law and tf under one scenario (the
+    linear ones on the batched engine, the law in the loop): each row is what ``run --controller X``
+    alone measures (the dm_control loop), to 1e-9; --set reaches the row it names."""
+    scenario = str(Path(__file__).resolve().parents[1] / "scenarios" / "noisy_ahrs.toml")
+    common = ["--scenario", scenario, "--duration", "3", "--mode", "realistic"]
+    tf = ["--tf-num", *map(repr, PDI_NUM), "--tf-den", "1", "0"]
+    given = ["all", f"{EXAMPLES}:LeadLagI", f"{files}/law.py:Proportional", "tf"]
+    sets = ["--set", "LeadLagI.K=-12", "--set", "i_pd.K_i=-5"]
+    table = _run_json(capsys, *common, *[a for ref in given for a in ("--controller", ref)], *tf, *sets)
+    ids = ["pd_i", "i_pd", "i_1st", "i_2nd", "pd", "LeadLagI", "Proportional", "tf"]
+    assert [r["controller"] for r in table["rows"]] == ids
+    assert "controller" not in table["scenario"] and table["scenario"]["mode"] == "realistic"
+    alone = {"LeadLagI": ["--set", "LeadLagI.K=-12"], "i_pd": ["--set", "i_pd.K_i=-5"], "tf": tf}
+    refs = [*ids[:5], f"{EXAMPLES}:LeadLagI", f"{files}/law.py:Proportional", "tf"]
+    for row, ref in zip(table["rows"], refs):
+        single = _run_json(capsys, *common, "--controller", ref, *alone.get(row["controller"], []))
+        assert row["saturated"] == single["saturated"]
+        assert row["metrics"].keys() == single["metrics"].keys()
+        for key, value in single["metrics"].items():
+            expected = pytest.approx(value, rel=1e-9, abs=1e-12) if isinstance(value, float) else value
+            assert row["metrics"][key] == expected, (row["controller"], key)
+    assert table["rows"][1]["metrics"] != _run_json(capsys, *common, "--controller", "i_pd")["metrics"]
+
+
+def test_run_several_controllers_prints_one_row_each(files, capsys):
+    assert cli.main(["run", "--controller", "pd", "--controller", f"{files}/law.py:Proportional",
+                     "--duration", "2"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].endswith("2 controllers: 1 on the batched engine, Proportional (a Python law) in the dm_control loop")
+    assert [line.split()[0] for line in out[2:4]] == ["pd", "Proportional"]
+    assert len(out[1]) == len(out[2]) == len(out[3])  # the id column as wide as the longest id
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["all", "pd_i"], "--controller pd_i: pd_i is given twice (all and pd_i both name it)"),
+        (["all", "all"], "--controller all is given twice"),
+        (["{d}/mypd.py:MyPD", "{d}/./mypd.py:MyPD"], "MyPD is given twice"),
+        (["all", "bogus"], "--controller bogus: unknown controller id 'bogus'"),
+        (["all", "{d}/missing.py:X"], "no file '{d}/missing.py'"),
+        (["all", "{d}/broken.py:X"], "cannot import '{d}/broken.py': SyntaxError"),
+        (["pd", "tf"], "controller tf needs its polynomials"),
+    ],
+)
+def test_bad_controller_lists_are_one_line_and_exit_2(files, args, expected, capsys):
+    argv = ["run", *(a for ref in args for a in ("--controller", ref.format(d=files))), "--duration", "1"]
+    assert cli.main(argv) == 2
+    assert expected.format(d=files) in one_error_line(capsys.readouterr().err, "run")
+
+
+@pytest.mark.parametrize(
+    ("extra", "expected"),
+    [
+        (["--tf-num", "1", "--tf-den", "1", "1"], "--tf-num and --tf-den are for --controller tf, which is not given"),
+        (["--set", "MyPD.K_pc=0.3"], "--set names 'MyPD', which is not one of the controllers run"),
+        (["--log", "x.mcap"], "--log writes one run's log"),
+        (["--live"], "--live streams one run"),
+    ],
+)
+def test_flags_for_one_run_refuse_several(files, extra, expected, capsys, monkeypatch):
+    monkeypatch.chdir(files)
+    assert cli.main(["run", "--controller", "all", *extra, "--duration", "1"]) == 2
+    assert expected in one_error_line(capsys.readouterr().err, "run")

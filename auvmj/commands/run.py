@@ -34,9 +34,10 @@ def register(parser: argparse.ArgumentParser) -> None:
         "--scenario-from", default=None, metavar="LOG",
         help="run the scenario stored in a run log (.mcap) again; with the same flags, the same log",
     )
-    parser.add_argument("--controller", default=None, metavar="ID",
-                        help=f"{CONTROLLER_HELP} (replaces the scenario's [controller] table); "
-                             "all: the five under the same scenario on the batched engine, one row each")
+    parser.add_argument("--controller", action="append", default=None, metavar="ID",
+                        help=f"{CONTROLLER_HELP} (replaces the scenario's [controller] table); all: the five. "
+                             "Repeatable (--controller all --controller FILE.py:Class): each under the same "
+                             "scenario, one row each, the linear laws as one batch on the batched engine")
     add_tf_arguments(parser)
     parser.add_argument("--amplitude-deg", type=float, default=None, metavar="A",
                         help="pitch step (deg, default 1; a step reference only)")
@@ -72,8 +73,10 @@ def register(parser: argparse.ArgumentParser) -> None:
     add_json_argument(parser)
 
 
-def scenario_from_arguments(args: argparse.Namespace):
-    """The scenario of ``--scenario FILE`` (or the defaults) with the flags applied onto it."""
+def scenario_from_arguments(args: argparse.Namespace, controller: str | None,
+                            sets: dict[str, dict[str, float]] | None, polynomials: dict[str, list[float]]):
+    """The scenario of ``--scenario FILE`` (or the defaults) with the flags applied onto it, for
+    ``controller`` (None: the scenario's), its ``--set`` gains and ``--tf-num``/``--tf-den``."""
     from auvmj import scenario as scenarios
 
     if args.scenario is not None and args.scenario_from is not None:
@@ -84,13 +87,12 @@ def scenario_from_arguments(args: argparse.Namespace):
         base = scenarios.load(args.scenario)
     else:
         base = scenarios.DEFAULT_SCENARIO
-    polynomials = tf_polynomials(args)
     resolved = scenarios.with_overrides(
         base,
-        controller=args.controller,
+        controller=controller,
         tf_num=polynomials.get("num"),
         tf_den=polynomials.get("den"),
-        sets=parse_sets(args.set) or None,
+        sets=sets or None,
         anti_windup=False if args.no_anti_windup else None,
         amplitude_deg=args.amplitude_deg,
         step_time_s=args.step_time,
@@ -178,12 +180,44 @@ def _check_flags(args: argparse.Namespace) -> None:
     else:
         from auvmj.live import check_port, check_realtime
 
-        if args.controller == "all":
-            raise InputError("--live streams one run: give one --controller ID with it, not all")
+        if several(args):
+            raise InputError("--live streams one run: give one --controller ID with it, not several or all")
         if args.realtime is not None:
             check_realtime(args.realtime)
         if args.port is not None:
             check_port(args.port)
+
+
+def several(args: argparse.Namespace) -> bool:
+    """Whether ``--controller`` names more than one run (given more than once, or ``all``)."""
+    return len(args.controller or ()) > 1 or "all" in (args.controller or ())
+
+
+def controller_refs(given: list[str]) -> list[str]:
+    """The controllers of the ``--controller`` values, in order, ``all`` as the five built-in ones:
+    each a canonical reference (a file's absolute path) whose class imports, none named twice."""
+    from controllers import CONTROLLER_IDS, resolve
+
+    refs: list[str] = []
+    where: dict[str, str] = {}  # canonical reference -> the value that named it
+    ids: dict[str, str] = {}  # the class's id (its row) -> the value that named it
+    for value in given:
+        for ref in CONTROLLER_IDS if value == "all" else (value,):
+            try:
+                canon = resolve.canonical(ref)
+                cls = resolve.controller_class(canon)
+            except InputError as exc:
+                text = str(exc)
+                raise InputError(text if text.startswith("controller ") else f"--controller {value}: {text}") from None
+            first = where.get(canon, ids.get(cls.id))
+            if first == value:
+                raise InputError(f"--controller {value} is given twice; give each controller once")
+            if first is not None:
+                raise InputError(f"--controller {value}: {cls.id} is given twice ({first} and {value} both name "
+                                 "it); give each controller once")
+            where[canon], ids[cls.id] = value, value
+            refs.append(canon)
+    return refs
 
 
 def episode_of(scenario, args: argparse.Namespace):
@@ -200,9 +234,10 @@ def run(args: argparse.Namespace) -> int:
     from auvmj.sim.episode import run_episode
 
     _check_flags(args)
-    if args.controller == "all":
-        return run_all(args)
-    scenario = scenario_from_arguments(args)
+    if several(args):
+        return run_all(args, controller_refs(args.controller))
+    scenario = scenario_from_arguments(args, args.controller[0] if args.controller else None,
+                                       parse_sets(args.set), tf_polynomials(args))
     config, model = episode_of(scenario, args)
     controller = config.controller
     if args.live:
@@ -289,34 +324,41 @@ ALL_COLUMNS = (
 )
 
 
-def run_all(args: argparse.Namespace) -> int:
-    """The five controllers under one scenario, as one batch of five episodes (auvmj.sim.batch)."""
-    from auvmj.sim.batch import run_batch
-    from controllers import CONTROLLER_IDS
+def run_all(args: argparse.Namespace, refs: list[str]) -> int:
+    """Several controllers (``refs``) under one scenario: the linear laws as one batch on the batched
+    engine, a Python law in the dm_control loop (auvmj.sim.engines); one row each, in order."""
+    from auvmj.sim.engines import run_episodes
+    from controllers import CONTROLLER_IDS, resolve
 
     if args.log is not None:
-        raise InputError("--log writes one run's log: give one --controller ID with it, not all")
-    if args.set:
-        raise InputError("--set overrides one controller's gains: give one --controller ID with it, not all")
-    scenarios = []
-    for cid in CONTROLLER_IDS:
-        args.controller = cid
-        scenarios.append(scenario_from_arguments(args))
-    args.controller = "all"
+        raise InputError("--log writes one run's log: give one --controller ID with it, not several or all")
+    polynomials = tf_polynomials(args)
+    if polynomials and resolve.TF_ID not in refs:
+        raise InputError("--tf-num and --tf-den are for --controller tf, which is not given")
+    sets = _sets_by_controller(parse_sets(args.set), refs)
+    scenarios = [scenario_from_arguments(args, ref, {ref: sets[ref]} if ref in sets else None,
+                                         polynomials if ref == resolve.TF_ID else {}) for ref in refs]
     episodes = [episode_of(s, args) for s in scenarios]
-    result = run_batch([config for config, _ in episodes], models=[model for _, model in episodes])
-    result.raise_for_errors()
-    rows = [{"controller": s.controller.id, "saturated": ep.saturated, "metrics": ep.metrics_dict()}
-            for s, ep in zip(scenarios, result.episodes)]
+    ran = run_episodes([config for config, _ in episodes], models=[model for _, model in episodes])
+    rows = [{"controller": config.controller.id, "saturated": ep.saturated, "metrics": ep.metrics_dict()}
+            for (config, _), ep in zip(episodes, ran)]
     if args.json:
         scenario = scenarios[0].to_dict()
         del scenario["controller"]
         print_json({"scenario": scenario, "rows": rows})
         return 0
-    print(f"{scenarios[0].mode} mode, {describe_scenario(scenarios[0])}; the five controllers with the paper's gains, "
-          f"batched engine")
+    laws = [config.controller.id for config, _ in episodes if not config.controller.linear]
+    if refs == list(CONTROLLER_IDS) and not sets:
+        which = "the five controllers with the paper's gains, batched engine"
+    else:
+        batched = len(refs) - len(laws)
+        which = f"{len(refs)} controllers: " + ", ".join(
+            ([f"{batched} on the batched engine"] if batched else [])
+            + ([f"{', '.join(laws)} (a Python law) in the dm_control loop"] if laws else []))
+    print(f"{scenarios[0].mode} mode, {describe_scenario(scenarios[0])}; {which}")
+    width = max(10, *(len(r["controller"]) for r in rows))
     columns = [c for c in ALL_COLUMNS if any(c[0] in r["metrics"] for r in rows)]
-    print(f"  {'controller':<10}" + "".join(f"{title:>13}" for _, title, _ in columns))
+    print(f"  {'controller':<{width}}" + "".join(f"{title:>13}" for _, title, _ in columns))
     for r in rows:
         m = r["metrics"]
         cells = []
@@ -326,8 +368,30 @@ def run_all(args: argparse.Namespace) -> int:
                 cells.append("not settled")
             else:
                 cells.append("-" if value is None else format(value, spec))
-        print(f"  {r['controller']:<10}" + "".join(f"{c:>13}" for c in cells) + ("  saturated" if r["saturated"] else ""))
+        print(f"  {r['controller']:<{width}}" + "".join(f"{c:>13}" for c in cells)
+              + ("  saturated" if r["saturated"] else ""))
     window = next((r["metrics"]["transient_s"] for r in rows if "transient_s" in r["metrics"]), None)
     if window is not None:
         print(f"  (error, travel, deflection and time at the limits over t >= {window:g} s)")
     return 0
+
+
+def _sets_by_controller(sets: dict[str, dict[str, float]], refs: list[str]) -> dict[str, dict[str, float]]:
+    """``--set ID.NAME=VALUE`` by the reference of the controller it names (its id, as a row shows it,
+    or the reference given); a set for none of ``refs`` is refused."""
+    from controllers import resolve
+
+    out: dict[str, dict[str, float]] = {}
+    ids = {resolve.controller_class(ref).id: ref for ref in refs}
+    for cid, params in sets.items():
+        ref = ids.get(cid)
+        if ref is None:
+            try:
+                canon = resolve.canonical(cid)
+            except InputError:
+                canon = None
+            ref = canon if canon in refs else None
+        if ref is None:
+            raise InputError(f"--set names {cid!r}, which is not one of the controllers run ({', '.join(ids)})")
+        out.setdefault(ref, {}).update(params)
+    return out

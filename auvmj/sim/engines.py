@@ -7,6 +7,10 @@ the loop while it runs (:meth:`~auvmj.sim.episode.EpisodeRunner.run`), the batch
 recorded signals (:func:`~auvmj.sim.episode.write_episode_log`), both atomically. A diverged episode
 raises the :class:`~auvmj.errors.PhysicsError` naming it (the batch completes the others first).
 The engine is chosen at the edge (the commands' ``--engine``); nothing below reads flags.
+
+The batched engine steps linear laws only: on it, the episodes of a Python law
+(:class:`controllers.PythonController`) run in the dm_control loop after the batch, one at a time,
+as a campaign runs them (:mod:`auvmj.campaign.execute`).
 """
 
 from __future__ import annotations
@@ -56,12 +60,23 @@ def run_episodes(
         return out
     from auvmj.sim.batch import run_batch
 
-    for config, model in zip(configs, models):
-        check_holdable(config.amplitude_rad, model)
-    result = run_batch(configs, models=list(models), threads=threads, progress=progress)
-    result.raise_for_errors()
-    episodes = [result.episode(i) for i in range(len(configs))]
-    for episode, model, path in zip(episodes, models, log_paths):
-        if path is not None:
-            episode.log_path = write_episode_log(episode, path, model=model, overwrite=overwrite)
-    return episodes
+    batched = [i for i, config in enumerate(configs) if config.controller.linear]
+    laws = [i for i, config in enumerate(configs) if not config.controller.linear]
+    episodes: list[Episode | None] = [None] * len(configs)
+    if batched:
+        for i in batched:
+            check_holdable(configs[i].amplitude_rad, models[i])
+        share = len(batched) / len(configs)
+        result = run_batch([configs[i] for i in batched], models=[models[i] for i in batched], threads=threads,
+                           progress=None if progress is None else (lambda f: progress(share * f)))
+        result.raise_for_errors()
+        for k, i in enumerate(batched):
+            episodes[i] = result.episode(k)
+            if log_paths[i] is not None:
+                episodes[i].log_path = write_episode_log(episodes[i], log_paths[i], model=models[i],
+                                                         overwrite=overwrite)
+    for n, i in enumerate(laws, 1):
+        episodes[i] = run_episode(configs[i], model=models[i], log_path=log_paths[i], overwrite=overwrite)
+        if progress is not None:
+            progress((len(batched) + n) / len(configs))
+    return episodes  # type: ignore[return-value]
