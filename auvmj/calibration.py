@@ -66,6 +66,7 @@ __all__ = [
     "DISTURBANCE_ACTUATOR",
     "HINGE_JOINT",
     "MODES",
+    "check_mode",
     "PITCH_JOINT",
     "TRIM_KEYFRAME",
     "CalibratedModel",
@@ -82,6 +83,15 @@ __all__ = [
 ]
 
 MODES = ("ideal", "realistic")
+
+
+def check_mode(mode: str, name: str = "mode") -> str:
+    """``mode`` if it is one of :data:`MODES`, else an InputError; ``name`` is what the message calls
+    it (a command passes its flag, ``--on``)."""
+    if mode not in MODES:
+        raise InputError(f"{name} must be one of {', '.join(MODES)}, got {mode!r}")
+    return mode
+
 # 1 ms: ideal-mode controllers run at the physics rate, and 1 kHz keeps the sampling phase lag at
 # 10 rad/s to 0.29 deg; a 20 s episode is 20 000 steps (tens of ms); the 50 ms servo gets 50 steps.
 DEFAULT_TIMESTEP_S = 0.001
@@ -370,8 +380,7 @@ def solve_parameters(
     timestep: float = DEFAULT_TIMESTEP_S,
 ) -> CalibrationParams:
     """The MJCF parameters that make ``vehicle`` pitch like ``plant`` (raises InputError if it cannot)."""
-    if mode not in MODES:
-        raise InputError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    check_mode(mode)
     if not (isinstance(timestep, (int, float)) and math.isfinite(timestep) and 0.0 < timestep <= MAX_TIMESTEP_S):
         raise TermError("timestep", f"timestep must be in (0, {MAX_TIMESTEP_S:g}] s, got {timestep!r}")
     _check_plant(plant, vehicle, timestep)

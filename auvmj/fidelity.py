@@ -18,11 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
+from auvmj.calibration import MODES, check_mode
 from auvmj.linear.closed_loop import close_loop
 from auvmj.linear.metrics import StepMetrics
 from auvmj.plant import PAPER_PLANT
 from auvmj.sim.engines import DEFAULT_ENGINE, check_engine, run_episodes
-from auvmj.sim.environment import MODES, REALISTIC_CONTROL_RATE_HZ, check_mode
+from auvmj.sim.environment import REALISTIC_CONTROL_RATE_HZ
 from auvmj.sim.episode import DEFAULT_DURATION_S, Episode, EpisodeConfig, check_episode
 from controllers import CONTROLLER_IDS, Controller, make
 

@@ -96,19 +96,37 @@ class MarginsRow:
         }
 
 
-def mode_loop(controller, mode: str, model):
-    """The linear loop of ``mode`` for the calibrated ``model``: ideal, the vehicle's one-step map of its
-    calibrated coefficients at the physics rate (see :mod:`auvmj.linear.loop`); realistic, the target
-    plant and the card's servo lag under a zero-order hold of the control period."""
+def mode_plant_map(model, mode: str) -> tuple[np.ndarray, np.ndarray, float]:
+    """(A_d, B_d, T): the plant of ``mode``'s linear loop for the calibrated ``model`` over one control
+    period T (s), states theta and q (rad, rad/s) first, input the stern-plane command (rad). Ideal:
+    the vehicle's own one-step map of its calibrated (discrete-corrected) coefficients at the physics
+    rate (see :mod:`auvmj.linear.loop`); realistic: the target plant behind the card's servo lag under
+    a zero-order hold of the control period, exp([[A, B], [0, 0]] T) (the exact hold, as
+    ``control.c2d(..., "zoh")`` computes it)."""
+    from scipy.linalg import expm
+
+    from auvmj.calibration import _sampled_pitch_model
+    from auvmj.linear.loop import plant_matrices
+
     dt = model.timestep
     period = substeps(default_control_rate_hz(mode, dt), dt) * dt
-    if mode == "realistic":
-        return loop_transfer(controller, period, plant=model.plant,
-                             servo_time_constant_s=model.params.servo_time_constant_s)
-    from auvmj.calibration import _sampled_pitch_model
+    if mode == "ideal":
+        c = model.params.coefficients
+        ad, bd = _sampled_pitch_model(c.a1, c.a0, c.b, dt)
+        return ad, bd, period
+    a, b = plant_matrices(model.plant, model.params.servo_time_constant_s)
+    n = a.shape[0]
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n], aug[:n, n:] = a, b
+    m = expm(aug * period)
+    return m[:n, :n], m[:n, n], period
 
-    c = model.params.coefficients  # the realised (discrete-corrected) coefficients of the vehicle's step
-    return loop_transfer(controller, period, plant=model.plant, discrete_plant=_sampled_pitch_model(c.a1, c.a0, c.b, dt))
+
+def mode_loop(controller, mode: str, model):
+    """The linear loop of ``mode`` for the calibrated ``model`` (python-control): the Tustin controller
+    on the plant map of :func:`mode_plant_map`."""
+    ad, bd, period = mode_plant_map(model, mode)
+    return loop_transfer(controller, period, discrete_plant=(ad, bd))
 
 
 def injection_frequencies(linear: Margins, period_s: float) -> np.ndarray:

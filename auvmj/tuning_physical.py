@@ -24,7 +24,8 @@ reports). Constraints, as penalties (bounded, so the search still moves towards 
   +-25 deg limit bounds), not the command;
 - ``min_phase_margin_deg``: the phase margin of the mode's linear loop (:func:`loop_response`: in
   realistic mode the servo lag, the zero-order hold and the Tustin controller at the control rate,
-  as :func:`auvmj.margins.mode_loop` builds it, evaluated without python-control for speed).
+  on the plant map of :func:`auvmj.margins.mode_plant_map`, the loop ``auvmj margins`` analyses,
+  evaluated without python-control for speed).
 
 Candidates whose linear loop (:func:`auvmj.linear.closed_loop.loop_stability`, the check ``auvmj run``
 makes) is unstable are not run; episodes that diverge (:class:`~auvmj.errors.PhysicsError`) or whose
@@ -46,12 +47,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from auvmj.calibration import check_mode
 from auvmj.errors import InputError, PhysicsError
 from auvmj.linear.tuning import RECIPES, Recipe, _cancelled_zero, _checked_bounds, recipe_for, require_seed
 from auvmj.plant import PitchPlant, require_finite
 from controllers import REGISTRY, Controller
 
-MODES = ("ideal", "realistic")
 STATS = ("mean", "worst")
 DEFAULT_AMPLITUDE_RAD = math.radians(1.0)
 DEFAULT_DURATION_S = 10.0  # s: the linear tuner's ITAE window (auvmj.linear.tuning.ITAE_WINDOW_S)
@@ -89,12 +90,6 @@ def physical_recipe_for(controller_id: str) -> tuple[Recipe, type[Controller]]:
     if controller_id in PHYSICAL_RECIPES:
         return PHYSICAL_RECIPES[controller_id], REGISTRY[controller_id]
     return recipe_for(controller_id)
-
-
-def check_mode(mode: str, flag: str = "--on") -> str:
-    if mode not in MODES:
-        raise InputError(f"{flag} {mode!r}: expected one of {', '.join(MODES)}")
-    return mode
 
 
 def check_stat(stat: str, flag: str = "--robust-stat") -> str:
@@ -179,37 +174,14 @@ def loop_response(dc, plant_map: tuple[np.ndarray, np.ndarray], omega: np.ndarra
     return -np.sum(path * p, axis=1)  # u_c = -path (theta, q) and (theta, q) = P u: L = -U_c / U = path P
 
 
-def plant_map(model, mode: str) -> tuple[np.ndarray, np.ndarray, float]:
-    """(A_d, B_d, T): the plant of ``mode``'s linear loop over one control period T (s), as
-    :func:`auvmj.margins.mode_loop` uses it: realistic, the target plant behind the servo lag under a
-    zero-order hold; ideal, the vehicle's own implicitfast step of its calibrated coefficients."""
-    from scipy.linalg import expm
-
-    from auvmj.calibration import _sampled_pitch_model
-    from auvmj.linear.loop import plant_matrices
-    from auvmj.sim.environment import default_control_rate_hz, substeps
-
-    dt = model.timestep
-    period = substeps(default_control_rate_hz(mode, dt), dt) * dt
-    if mode == "ideal":
-        c = model.params.coefficients
-        ad, bd = _sampled_pitch_model(c.a1, c.a0, c.b, dt)
-        return ad, bd, period
-    a, b = plant_matrices(model.plant, model.params.servo_time_constant_s)
-    n = a.shape[0]
-    aug = np.zeros((n + 1, n + 1))  # exp([[A, B], [0, 0]] T): the exact zero-order-hold map
-    aug[:n, :n], aug[:n, n:] = a, b
-    m = expm(aug * period)
-    return m[:n, :n], m[:n, n], period
-
-
 def phase_margin_deg(controller: Controller, model, mode: str, cached_map=None) -> float | None:
     """The phase margin (deg) of ``mode``'s linear loop for ``controller`` on ``model``; None: |L| never
     reaches 1 (infinite). Crossovers solved exactly on L (:func:`auvmj.linear.loop.margins_from_response`)."""
     from auvmj.linear.loop import margins_from_response
+    from auvmj.margins import mode_plant_map
     from controllers.discrete import DiscreteController
 
-    ad, bd, period = cached_map if cached_map is not None else plant_map(model, mode)
+    ad, bd, period = cached_map if cached_map is not None else mode_plant_map(model, mode)
     dc = DiscreteController(controller, period)
     omega = np.logspace(-3, math.log10(0.999 * math.pi / period), PHASE_GRID_POINTS)
     with np.errstate(all="ignore"):
@@ -241,7 +213,9 @@ class PhysicalObjective:
         self.threads = threads
         self.batches = 0
         self.episodes = 0
-        self._maps = [plant_map(v.model, mode) if constraints.min_phase_margin_deg is not None else None
+        from auvmj.margins import mode_plant_map
+
+        self._maps = [mode_plant_map(v.model, mode) if constraints.min_phase_margin_deg is not None else None
                       for v in self.vehicles]
 
     def config(self, controller: Controller, vehicle: Vehicle):

@@ -15,8 +15,8 @@ import pytest
 from auvmj import cli
 from auvmj.campaign import spec
 from auvmj.export import run_export, write_export
-from auvmj.linear.loop import frequency_response, linear_margins
-from auvmj.margins import mode_loop
+from auvmj.linear.loop import frequency_response, linear_margins, loop_transfer
+from auvmj.margins import mode_loop, mode_plant_map
 from auvmj.plant import PAPER_PLANT
 from auvmj.sim.episode import EpisodeConfig, run_episode
 from auvmj.tuning_physical import (
@@ -25,7 +25,6 @@ from auvmj.tuning_physical import (
     Vehicle,
     loop_response,
     phase_margin_deg,
-    plant_map,
     robust_vehicles,
     tune_physical,
 )
@@ -52,13 +51,16 @@ def _assert_same_metrics(reported: dict, measured: dict) -> None:
 @pytest.mark.parametrize("mode", ["ideal", "realistic"])
 def test_the_fast_loop_is_python_controls_loop_and_gives_its_phase_margin(mode, ideal, realistic):
     model = realistic if mode == "realistic" else ideal
-    ad, bd, period = plant_map(model, mode)
+    ad, bd, period = mode_plant_map(model, mode)
     omega = np.logspace(-2, 2, 40)
     for cid in CONTROLLER_IDS:
         c = make(cid)
         loop = mode_loop(c, mode, model)
         ours = loop_response(DiscreteController(c, period), (ad, bd), omega)
         np.testing.assert_allclose(ours, frequency_response(loop, omega), rtol=1e-12)
+        if mode == "realistic":  # the map itself against python-control's zero-order hold of the lagged plant
+            held = loop_transfer(c, period, plant=model.plant, servo_time_constant_s=model.params.servo_time_constant_s)
+            np.testing.assert_allclose(ours, frequency_response(held, omega), rtol=1e-12)
         reference = linear_margins(loop).phase_margin_deg
         got = phase_margin_deg(c, model, mode)
         assert (got is None) == (reference is None)
@@ -203,7 +205,7 @@ def test_the_export_alone_reproduces_the_controller_the_loop_runs(cid, realistic
 @pytest.mark.parametrize(
     ("args", "expected"),
     [
-        (["--on", "sideways"], "--on 'sideways': expected one of ideal, realistic"),
+        (["--on", "sideways"], "--on must be one of ideal, realistic, got 'sideways'"),
         (["--on", "realistic", "--max-overshoot", "-1"], "--max-overshoot -1: expected an overshoot >= 0"),
         (["--on", "realistic", "--robust", "no/such/campaign.toml"], "campaign file 'no/such/campaign.toml' does not exist"),
         (["--on", "realistic", "--robust-stat", "median"], "--robust-stat median needs --robust"),

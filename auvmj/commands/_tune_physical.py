@@ -21,6 +21,7 @@ PROGRESS_EVERY = 10  # generations between progress lines
 
 def _checked(args: argparse.Namespace):
     """Every flag of the physical tuning checked before any work: one line naming the first bad one."""
+    from auvmj.calibration import check_mode
     from auvmj.linear.metrics import MIN_STEP_RAD
     from auvmj.plant import require_finite
     from auvmj.sim.task import MAX_STEP_RAD
@@ -29,11 +30,10 @@ def _checked(args: argparse.Namespace):
         DEFAULT_DURATION_S,
         DEFAULT_MAXITER,
         DEFAULT_POPSIZE,
-        check_mode,
         check_stat,
     )
 
-    mode = check_mode(args.on)
+    mode = check_mode(args.on, "--on")
     if args.robust_stat is not None and args.robust is None:
         raise InputError(f"--robust-stat {args.robust_stat} needs --robust SPEC (a campaign file)")
     stat = check_stat(args.robust_stat if args.robust_stat is not None else "mean")

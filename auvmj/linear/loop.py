@@ -107,7 +107,8 @@ def feedback_path(discrete_controller):
 def loop_transfer(controller, control_period_s: float, *, plant: PitchPlant = PAPER_PLANT,
                   servo_time_constant_s: float = 0.0, discrete_plant=None):
     """L(z) = C_theta P at sample time ``control_period_s`` (s): Tustin controller and the plant under a
-    zero-order hold, or ``discrete_plant`` = (A_d, B_d), a one-sample map of (theta, q) under u."""
+    zero-order hold, or ``discrete_plant`` = (A_d, B_d), a one-sample map under u whose first two states
+    are (theta, q)."""
     import control
 
     from controllers.discrete import DiscreteController
@@ -117,7 +118,7 @@ def loop_transfer(controller, control_period_s: float, *, plant: PitchPlant = PA
         p = control.c2d(plant_state_space(plant, servo_time_constant_s), control_period_s, method="zoh")
     else:
         ad, bd = discrete_plant
-        p = control.ss(ad, np.reshape(bd, (-1, 1)), np.eye(2), np.zeros((2, 1)), control_period_s)
+        p = control.ss(ad, np.reshape(bd, (-1, 1)), np.eye(2, len(ad)), np.zeros((2, 1)), control_period_s)
     return feedback_path(dc) * p
 
 

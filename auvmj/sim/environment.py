@@ -10,7 +10,7 @@ import mujoco
 from dm_control.mujoco import wrapper
 from dm_control.rl import control as dm_control_rl
 
-from auvmj.calibration import MODES
+from auvmj.calibration import check_mode
 from auvmj.errors import InputError
 from auvmj.sim.physics import PitchPhysics, check_timestep, with_sensor_history
 from auvmj.sim.task import PitchStep
@@ -23,12 +23,6 @@ def default_control_rate_hz(mode: str, physics_timestep: float) -> float:
     """Ideal mode samples the controller at the physics rate, realistic mode at 100 Hz."""
     check_mode(mode)
     return 1.0 / physics_timestep if mode == "ideal" else REALISTIC_CONTROL_RATE_HZ
-
-
-def check_mode(mode: str) -> str:
-    if mode not in MODES:
-        raise InputError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
-    return mode
 
 
 def substeps(control_rate_hz: float, physics_timestep: float, *, name: str = "control rate") -> int:
