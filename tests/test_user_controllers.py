@@ -250,6 +250,20 @@ def test_tune_searches_the_gains_a_class_declares(tmp_path, capsys):
     assert "declares no tunable gains" in one_error_line(capsys.readouterr().err, "tune")
 
 
+@pytest.mark.parametrize("on", [[], ["--on", "ideal"], ["--on", "realistic"]])
+def test_tune_refuses_tf_and_points_to_a_class_with_named_gains(on, capsys):
+    """tf has no named gains (its parameters are coefficient lists) and no design of its own to start
+    from: both tuners refuse it in one line that says so and what to write instead."""
+    from auvmj.linear.tuning import tune
+
+    assert cli.main(["tune", *on, "--controller", "tf"]) == 2
+    line = one_error_line(capsys.readouterr().err, "tune")
+    assert "cannot tune 'tf': C(s) from its polynomials has no named gains" in line
+    assert "tunable = {" in line and "examples/controllers.py:LeadLagI" in line
+    with pytest.raises(InputError, match="cannot tune 'tf'"):
+        tune("tf", PAPER_PLANT)
+
+
 def files_law(tmp_path):
     (tmp_path / "law.py").write_text(PROPORTIONAL)
     return tmp_path / "law.py"

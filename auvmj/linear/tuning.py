@@ -105,6 +105,14 @@ RECIPES: dict[str, Recipe] = {
 TUNABLE_IDS = tuple(RECIPES)
 
 
+# Why tf is refused: the tuners search named gains within bounds, starting from and comparing against a
+# class's defaults; tf has neither (its parameters are two coefficient lists, its defaults C(s) = 1).
+TF_NOT_TUNABLE = ("cannot tune 'tf': C(s) from its polynomials has no named gains to search (its parameters are "
+                  "the coefficient lists num and den, with no design to start from); write C(s) as a class whose "
+                  "fields are its gains and that declares tunable = {\"NAME\": (LOW, HIGH)}, as "
+                  "examples/controllers.py:LeadLagI does, and tune that")
+
+
 def recipe_for(controller_id: str) -> tuple[Recipe, type[Controller]]:
     """The recipe and class of a built-in second-generation controller, or of a user's linear
     class that declares ``tunable`` gains (their ranges its bounds, the other gains its defaults)."""
@@ -112,6 +120,8 @@ def recipe_for(controller_id: str) -> tuple[Recipe, type[Controller]]:
         return RECIPES[controller_id], REGISTRY[controller_id]
     from controllers import resolve
 
+    if controller_id == resolve.TF_ID:
+        raise InputError(TF_NOT_TUNABLE)
     if controller_id in REGISTRY or resolve.split(controller_id) is None:
         why = ""
         if controller_id == "pd":
