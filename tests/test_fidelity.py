@@ -65,6 +65,25 @@ def test_fidelity_cli_json_shape(tmp_path, capsys):
     assert png.read_bytes()[:4] == b"\x89PNG"
 
 
+def test_fidelity_takes_gains_by_set_as_run_does(capsys):
+    """``--set`` compares the changed controller: its physical row is ``auvmj run``'s with the same
+    gains, its linear row python-control's loop of them; a --set for a controller not compared is refused."""
+    from auvmj.cli import main
+
+    argv = ["fidelity", "--json", "--mode", "ideal", "--controller", "i_1st", "--set", "i_1st.K_i=-60",
+            "--duration", "6", "--no-logs"]
+    assert main(argv) == 0
+    (row,) = json.loads(capsys.readouterr().out)["rows"]
+    changed = make("i_1st", K_i=-60.0)
+    direct = run_episode(EpisodeConfig(changed, ONE_DEG, duration_s=6.0, mode="ideal"))
+    assert row["physical"]["overshoot_pct"] == pytest.approx(direct.metrics.overshoot_pct, rel=1e-6)
+    assert row["physical"]["settling_time_s"] == pytest.approx(direct.metrics.settling_time_s, rel=1e-6)
+    linear = close_loop(PAPER_PLANT, changed).metrics(amplitude=ONE_DEG)
+    assert row["linear"]["settling_time_s"] == pytest.approx(linear.settling_time_s, rel=1e-9)
+    assert main(["fidelity", "--controller", "i_1st", "--set", "pd.K_pc=1", "--no-logs"]) == 2
+    assert "--set names 'pd'" in capsys.readouterr().err
+
+
 def test_the_main_job_passes_end_to_end(tmp_path, capsys):
     from auvmj.cli import main
 

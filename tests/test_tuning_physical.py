@@ -266,3 +266,22 @@ def test_an_infeasible_tuning_exits_1_says_why_and_exports_nothing(tmp_path, cap
     (row,) = json.loads(captured.out)["controllers"]
     assert not row["feasible"] and row["params"] is None and "stern plane" in row["reason"]
     assert "not written: no controller was tuned feasibly" in captured.err and not export.exists()
+
+
+def test_a_minimum_phase_margin_asked_of_tune_on_is_what_the_vehicle_measures(capsys):
+    """End to end: ``tune --on realistic --min-phase-margin 68`` gives a design whose loop, broken at
+    the stern-plane command on the MuJoCo vehicle and measured by sine injection (``auvmj margins
+    --set``, an independent measurement, not the tuner's linear map), has at least that phase margin,
+    while the linear optimum (53.7 deg) is reported infeasible for it."""
+    argv = ["tune", "--on", "realistic", "--controller", "i_1st", "--min-phase-margin", "68", "--popsize", "4",
+            "--maxiter", "6", "--seed", "3", "--duration", "6", "--json"]
+    assert cli.main(argv) == 0
+    row, = json.loads(capsys.readouterr().out)["controllers"]
+    tuned = row["physical"]["tuned"]
+    assert row["feasible"] and tuned["phase_margin_deg"] >= 68.0
+    assert row["physical"]["linear"]["status"] == "infeasible" and "phase margin" in row["physical"]["linear"]["reason"]
+    sets = [arg for name, value in tuned["params"].items() for arg in ("--set", f"i_1st.{name}={value!r}")]
+    assert cli.main(["margins", "--mode", "realistic", "--controller", "i_1st", *sets, "--json"]) == 0
+    measured, = json.loads(capsys.readouterr().out)["rows"]
+    assert measured["physical"]["phase_margin_deg"] >= 68.0 - 0.5  # the injection's resolution: about 0.1 deg here
+    assert measured["linear"]["phase_margin_deg"] == pytest.approx(tuned["phase_margin_deg"], abs=1e-6)

@@ -124,6 +124,27 @@ def controllers_from_arguments(refs: list[str], args: argparse.Namespace, *, fla
     return out
 
 
+def sets_by_controller(sets: dict[str, dict[str, float]], refs: list[str]) -> dict[str, dict[str, float]]:
+    """``--set ID.NAME=VALUE`` by the reference of the controller it names (its id, as a row shows it,
+    or the reference given); a set for none of ``refs`` is refused."""
+    from controllers import resolve
+
+    out: dict[str, dict[str, float]] = {}
+    ids = {resolve.controller_class(ref).id: ref for ref in refs}
+    for cid, params in sets.items():
+        ref = ids.get(cid)
+        if ref is None:
+            try:
+                canon = resolve.canonical(cid)
+            except InputError:
+                canon = None
+            ref = canon if canon in refs else None
+        if ref is None:
+            raise InputError(f"--set names {cid!r}, which is not one of the controllers run ({', '.join(ids)})")
+        out.setdefault(ref, {}).update(params)
+    return out
+
+
 def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--engine", choices=("batch", "loop"), default="batch",
                         help="batch: all episodes together on mujoco.rollout (default); loop: the dm_control loop, "

@@ -9,11 +9,14 @@ from auvmj.commands._common import (
     CONTROLLER_HELP,
     add_engine_arguments,
     add_json_argument,
+    add_set_argument,
     add_tf_arguments,
     controllers_from_arguments,
     engine_options,
+    parse_sets,
     print_json,
     progress_printer,
+    sets_by_controller,
     step_from_degrees,
 )
 
@@ -29,6 +32,7 @@ def register(parser: argparse.ArgumentParser) -> None:
         help=f"only these (repeatable, in the order given; a repeated id runs once): {CONTROLLER_HELP}",
     )
     add_tf_arguments(parser)
+    add_set_argument(parser)
     parser.add_argument("--duration", type=float, default=15.0, metavar="S", help="episode length (s, default 15)")
     parser.add_argument("--log-dir", default="logs", metavar="DIR", help="where the MCAP logs go (default logs/)")
     parser.add_argument("--no-logs", action="store_true", help="write no MCAP logs")
@@ -44,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
     amplitude = step_from_degrees("--amplitude-deg", args.amplitude_deg)
     refs = list(dict.fromkeys(args.controller or CONTROLLER_IDS))
     ids = controllers_from_arguments(refs, args, linear=True, command=NAME)
+    sets_by_controller(parse_sets(args.set), refs)  # a --set for a controller not compared is refused
     modes = ("ideal", "realistic") if args.mode == "both" else (args.mode,)
     from auvmj.outputs import check_output_dir, check_output_file
 

@@ -9,9 +9,12 @@ import sys
 from auvmj.commands._common import (
     CONTROLLER_HELP,
     add_json_argument,
+    add_set_argument,
     add_tf_arguments,
     controllers_from_arguments,
+    parse_sets,
     print_json,
+    sets_by_controller,
 )
 from auvmj.errors import InputError
 
@@ -27,6 +30,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", action="append", default=None, metavar="ID",
                         help=f"only these (repeatable): {CONTROLLER_HELP}")
     add_tf_arguments(parser)
+    add_set_argument(parser)
     parser.add_argument("--injection", type=float, default=DEFAULT_INJECTION_RAD, metavar="RAD",
                         help=f"sine amplitude added to the command (rad, default {DEFAULT_INJECTION_RAD:g})")
     parser.add_argument("--threads", type=int, default=None, metavar="N",
@@ -39,7 +43,9 @@ def run(args: argparse.Namespace) -> int:
     from auvmj.margins import format_report, plot_margins, run_margins
     from controllers import CONTROLLER_IDS
 
-    ids = controllers_from_arguments(args.controller or list(CONTROLLER_IDS), args, linear=True, command=NAME)
+    refs = args.controller or list(CONTROLLER_IDS)
+    ids = controllers_from_arguments(refs, args, linear=True, command=NAME)
+    sets_by_controller(parse_sets(args.set), refs)  # a --set for a controller not measured is refused
     if not (math.isfinite(args.injection) and 0.0 < args.injection < 0.1):
         raise InputError(f"--injection must be a small positive angle in rad (0 < A < 0.1), got {args.injection}")
     if args.threads is not None and args.threads < 1:

@@ -13,6 +13,7 @@ from auvmj.commands._common import (
     add_set_argument,
     add_tf_arguments,
     parse_sets,
+    sets_by_controller,
     print_json,
     progress_printer,
     step_from_degrees,
@@ -335,7 +336,7 @@ def run_all(args: argparse.Namespace, refs: list[str]) -> int:
     polynomials = tf_polynomials(args)
     if polynomials and resolve.TF_ID not in refs:
         raise InputError("--tf-num and --tf-den are for --controller tf, which is not given")
-    sets = _sets_by_controller(parse_sets(args.set), refs)
+    sets = sets_by_controller(parse_sets(args.set), refs)
     scenarios = [scenario_from_arguments(args, ref, {ref: sets[ref]} if ref in sets else None,
                                          polynomials if ref == resolve.TF_ID else {}) for ref in refs]
     episodes = [episode_of(s, args) for s in scenarios]
@@ -375,23 +376,3 @@ def run_all(args: argparse.Namespace, refs: list[str]) -> int:
         print(f"  (error, travel, deflection and time at the limits over t >= {window:g} s)")
     return 0
 
-
-def _sets_by_controller(sets: dict[str, dict[str, float]], refs: list[str]) -> dict[str, dict[str, float]]:
-    """``--set ID.NAME=VALUE`` by the reference of the controller it names (its id, as a row shows it,
-    or the reference given); a set for none of ``refs`` is refused."""
-    from controllers import resolve
-
-    out: dict[str, dict[str, float]] = {}
-    ids = {resolve.controller_class(ref).id: ref for ref in refs}
-    for cid, params in sets.items():
-        ref = ids.get(cid)
-        if ref is None:
-            try:
-                canon = resolve.canonical(cid)
-            except InputError:
-                canon = None
-            ref = canon if canon in refs else None
-        if ref is None:
-            raise InputError(f"--set names {cid!r}, which is not one of the controllers run ({', '.join(ids)})")
-        out.setdefault(ref, {}).update(params)
-    return out

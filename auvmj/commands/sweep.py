@@ -16,9 +16,9 @@ from auvmj.commands._common import (
     parse_sets,
     print_json,
     progress_printer,
+    sets_by_controller,
     step_from_degrees,
 )
-from auvmj.errors import InputError
 
 NAME = "sweep"
 HELP = "one controller over a range of pitch steps: where the stern-plane limit breaks the linear predictions"
@@ -47,9 +47,7 @@ def run(args: argparse.Namespace) -> int:
     from auvmj.calibration import build_model, max_holdable_pitch_rad
     from auvmj.sweep import amplitude_sweep, format_sweep
     controller, = controllers_from_arguments([args.controller], args, linear=True, command=NAME)
-    others = sorted(set(parse_sets(args.set)) - {args.controller, controller.id})
-    if others:
-        raise InputError(f"--set names {others[0]!r} but the sweep is of {args.controller!r}")
+    sets_by_controller(parse_sets(args.set), [args.controller])  # a --set for another controller is refused
     amplitudes = [step_from_degrees("--amplitudes-deg", a) for a in args.amplitudes_deg]
     if args.plot is not None:  # checked before the first simulation
         from auvmj.outputs import check_output_file
