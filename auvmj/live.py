@@ -8,8 +8,21 @@ control steps once and logs the same bytes on the log's channels and on these, s
 the log carry the same messages. The server has a context of its own because the SDK cannot send a
 message to one WebSocket client of a shared context (its ``sink_id`` is not the client's id), and
 ``/auv/scene``, logged once at t = 0 in the file, is sent again whenever a client subscribes to it
-(on the live context only, so the file never gets a second copy; clients already subscribed get it
-again too, which redraws the same two entities).
+and every :data:`SCENE_EVERY_S` of wall time during the run (on the live context only, so the file
+never gets a second copy; each copy redraws the same two entities): Foxglove Studio 1.48's 3D panel
+drops what it drew in a first frame at time 0, which is where a scene that comes before the clock
+has moved lands, and any viewer that clears its scene gets it back within a second.
+
+The clock: a viewer stamps each live message with the server's time if the server publishes one
+(the ``time`` capability) and with its own wall clock if not (Foxglove Studio's and Lichtblick's
+WebSocket player alike; the log time in each message frame is not used), so the server publishes
+the simulated time: before each block of messages, the time of its first message; when a client
+subscribes, and after the run, the time so far. Plots then run on simulated seconds from 0, as on
+the log, at any ``realtime``. The SDK sends time messages on a queue of their own beside the
+messages', so a message may also be stamped with the time of the block after its own: the stamps
+are right to within about a block (a frame, :data:`FRAME_S` x ``realtime`` of simulated time, more
+when the run falls behind; -120 to +30 ms measured in Foxglove Studio at real time on a loaded
+2-core machine).
 
 Pacing: the run is held back to ``realtime`` x real time (1: as it would happen; 0: as fast as it
 goes). The loop calls :meth:`LiveView.pace` after each control step; once the simulation is more
@@ -25,7 +38,9 @@ drops what it has not sent when it stops), so a client misses nothing. Ctrl-C st
 
 from __future__ import annotations
 
+import logging
 import math
+import re
 import threading
 import time
 
@@ -36,8 +51,11 @@ DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 SUBPROTOCOL = "foxglove.sdk.v1"
 FRAME_S = 1 / 60  # the stream goes out in frames of about this much wall time
+SCENE_EVERY_S = 1.0  # during the run the scene goes out again after this much wall time
 BACKLOG_MESSAGES = 1 << 16  # per client: 2 messages per control step, 32768 steps
 _POLL_S = 0.1  # how often a wait looks up from its condition (Ctrl-C is handled between looks)
+_SDK_SERVER_LOG = "foxglove.websocket.server"
+_HANDSHAKE_FAILED = re.compile(r"Dropping client (\S+): handshake failed")
 
 
 def check_realtime(factor: float, flag: str = "--realtime") -> float:
@@ -57,15 +75,40 @@ def url(host: str, port: int) -> str:
     return f"ws://[{host}]:{port}" if ":" in host else f"ws://{host}:{port}"
 
 
+class _RefusedClients(logging.Filter):
+    """The SDK's server logs "Dropping client ADDRESS: handshake failed" for every client that does
+    not offer its subprotocol, and viewers retry every few seconds: the first becomes one line that
+    says why and which viewers connect, the rest are dropped."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.told = False
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        refused = _HANDSHAKE_FAILED.search(record.getMessage())
+        if refused is None:
+            return True
+        if self.told:
+            return False
+        self.told = True
+        record.msg, record.args = (
+            f"live view: refused a client at {refused.group(1)} (WebSocket handshake failed): this server "
+            f"speaks only the subprotocol {SUBPROTOCOL}, which Lichtblick 1.22.1 or later and the Foxglove app "
+            "offer; Foxglove Studio 1.x and older Lichtblick offer only foxglove.websocket.v1 and cannot "
+            "connect (further refusals are not shown)"), ()
+        return True
+
+
 class _Listener:
-    """The server's callbacks (on the server's thread): who is subscribed to ``/auv/state``, and the
-    scene for every new subscriber of ``/auv/scene``."""
+    """The server's callbacks (on the server's thread): who is subscribed to ``/auv/state``, the clock
+    for every new subscriber, and the scene for every new subscriber of ``/auv/scene``."""
 
     def __init__(self, view: LiveView) -> None:
         self.view = view
 
     def on_subscribe(self, client, channel) -> None:
         view = self.view
+        view._tick()  # the clock so far, before the new subscriber's first message
         if channel.topic == TOPIC_STATE:
             with view._changed:
                 view._state_clients.add(client.id)
@@ -101,21 +144,26 @@ class LiveView:
         self._changed = threading.Condition()
         self._state_clients: set[int] = set()
         self._messages: RunMessages | None = None
+        self._clock = threading.Lock()  # one time message at a time, in order (the run's and the server's threads)
+        self._clock_ns: int | None = None  # the simulated time published so far
         self._context = foxglove.Context()
         self.channels = RunChannels(self._context)
         try:
             self.server = foxglove.start_server(
                 name="auvmj", host=host, port=port, context=self._context, server_listener=_Listener(self),
-                message_backlog_size=BACKLOG_MESSAGES,
+                capabilities=[foxglove.Capability.Time], message_backlog_size=BACKLOG_MESSAGES,
             )
         except RuntimeError as exc:  # FoxgloveError: Failed to bind port: Address already in use (os error 98)
             cause = str(exc).removeprefix("FoxgloveError: ").removeprefix("Failed to bind port: ")
             raise InputError(f"{flags['host']} {host} {flags['port']} {port}: cannot listen there: {cause}") from None
+        self._refused = _RefusedClients()
+        logging.getLogger(_SDK_SERVER_LOG).addFilter(self._refused)
         self.host = host
         self.port = self.server.port
         self.url = url(host, self.port)
         self._start = 0.0
         self._next_frame = 0.0
+        self._next_scene = 0.0
 
     # --- clients -------------------------------------------------------------------------------
 
@@ -135,23 +183,38 @@ class LiveView:
         self._wait(lambda: self._state_clients)
 
     def wait_until_unsubscribed(self) -> None:
-        """Block until no client is subscribed to ``/auv/state`` (Ctrl-C stops the wait)."""
+        """Publish the time of the run's last message, then block until no client is subscribed to
+        ``/auv/state`` (Ctrl-C stops the wait)."""
+        if self._messages is not None and self._messages.last_time_ns >= 0:
+            self._tick(self._messages.last_time_ns)
         self._wait(lambda: not self._state_clients)
 
+    def _tick(self, time_ns: int | None = None) -> None:
+        """Publish the simulated time: ``time_ns`` (ns; never back), or the time so far (none before the run)."""
+        with self._clock:
+            if time_ns is not None:
+                self._clock_ns = time_ns if self._clock_ns is None else max(self._clock_ns, time_ns)
+            if self._clock_ns is not None:
+                self.server.broadcast_time(self._clock_ns)
+
     def _send_scene(self) -> None:
+        """The clock so far, then the scene (at the time of the last message sent)."""
         messages = self._messages
         if messages is not None:
-            self.channels.log_scene(messages.geometry, log_time=max(messages.last_time_ns, 0))
+            now = max(messages.last_time_ns, 0)
+            self._tick(now)
+            self.channels.log_scene(messages.geometry, log_time=now)
 
     # --- the run ---------------------------------------------------------------------------------
 
     def attach(self, messages: RunMessages) -> None:
         """Stream the run of ``messages`` from now on (the clock of the pacing starts here)."""
         self._messages = messages
-        messages.add_channels(self.channels)
+        messages.add_channels(self.channels, clock=self._tick)
         self._send_scene()  # to whoever subscribed to the scene before the run
         self._start = time.monotonic()
         self._next_frame = self._start + FRAME_S
+        self._next_scene = self._start + SCENE_EVERY_S
 
     def pace(self, t_s: float) -> None:
         """After the control step at simulated time ``t_s`` (s): hold the run to ``realtime`` x real
@@ -161,15 +224,23 @@ class LiveView:
             ahead = self._start + t_s / self.realtime - now
             if ahead > FRAME_S:
                 time.sleep(ahead)
-                self._messages.flush()
-                self._next_frame = time.monotonic() + FRAME_S
+                self._send_frame()
                 return
         if now >= self._next_frame:
-            self._messages.flush()
-            self._next_frame = now + FRAME_S
+            self._send_frame()
+
+    def _send_frame(self) -> None:
+        """The messages so far, and the scene again every :data:`SCENE_EVERY_S` of wall time."""
+        self._messages.flush()
+        now = time.monotonic()
+        self._next_frame = now + FRAME_S
+        if now >= self._next_scene:
+            self._send_scene()
+            self._next_scene = now + SCENE_EVERY_S
 
     def stop(self) -> None:
         self.server.stop()
+        logging.getLogger(_SDK_SERVER_LOG).removeFilter(self._refused)
 
     def __enter__(self) -> LiveView:
         return self

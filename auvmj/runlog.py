@@ -74,7 +74,7 @@ import logging
 import os
 import platform
 from array import array
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -487,12 +487,14 @@ class RunMessages:
         self._last_ns = -1
         self._finished = False
         self._closed = False
-        self._targets: list[RunChannels] = []
+        self._targets: list[tuple[RunChannels, Callable[[int], None] | None]] = []
         self._sink: _Sink | None = None  # a file whose first failed write stops a block (RunLogWriter)
 
-    def add_channels(self, channels: RunChannels) -> None:
-        """Log every message from now on on ``channels`` too."""
-        self._targets.append(channels)
+    def add_channels(self, channels: RunChannels, clock: Callable[[int], None] | None = None) -> None:
+        """Log every message from now on on ``channels`` too; ``clock(t_ns)``, if given, is called
+        before each block goes out on them with the simulated time (ns) of its first message (the
+        live view publishes it as the server's time)."""
+        self._targets.append((channels, clock))
 
     @property
     def steps(self) -> int:
@@ -564,7 +566,9 @@ class RunMessages:
         states = encode_states(state)
         sink = self._sink
         with deferred():  # a signal waits for the end of the block (tens of ms)
-            for channels in self._targets:
+            for channels, clock in self._targets:
+                if clock is not None:
+                    clock(int(time_ns[0]))
                 log_tf, log_state = channels.tf.base.log, channels.state.base.log
                 for ns, tf_msg, state_msg in zip(time_ns.tolist(), transforms, states):
                     log_tf(tf_msg, ns)

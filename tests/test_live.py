@@ -21,7 +21,7 @@ import websockets
 from mcap.reader import make_reader
 
 from auvmj.cli import main
-from auvmj.live import FRAME_S, SUBPROTOCOL, LiveView
+from auvmj.live import FRAME_S, SCENE_EVERY_S, SUBPROTOCOL, LiveView
 from auvmj.runlog import STATE_FIELDS, RunMessages, state_json_schema
 from auvmj.runlog_read import read_run_log
 from conftest import one_error_line, start_cli, wait_for
@@ -55,14 +55,16 @@ class StderrLines:
         return "".join(self.lines)
 
 
-async def connect(url: str):
+async def connect(url: str, *, with_info: bool = False):
+    """(the connection, {topic: advertised channel}) and, ``with_info``, the serverInfo message."""
     ws = await websockets.connect(url, subprotocols=[SUBPROTOCOL], max_size=None, max_queue=None)
     assert ws.subprotocol == SUBPROTOCOL
     info = json.loads(await ws.recv())
     assert info["op"] == "serverInfo"
     advertise = json.loads(await ws.recv())
     assert advertise["op"] == "advertise"
-    return ws, {c["topic"]: c for c in advertise["channels"]}
+    channels = {c["topic"]: c for c in advertise["channels"]}
+    return (ws, channels, info) if with_info else (ws, channels)
 
 
 async def subscribe(ws, channels, topics) -> dict[int, str]:
@@ -73,15 +75,18 @@ async def subscribe(ws, channels, topics) -> dict[int, str]:
     return subs
 
 
-async def receive(ws, subs, until) -> dict[str, list[tuple[int, bytes]]]:
+async def receive(ws, subs, until, clock: list[int] | None = None) -> dict[str, list[tuple[int, bytes]]]:
     """Binary message frames (opcode 1: subscription id u32, log time u64, payload) by topic, until
-    ``until(received)``; control messages (JSON text) are skipped."""
+    ``until(received)``; the server's time messages (opcode 2: u64 ns) go to ``clock`` if given;
+    control messages (JSON text) are skipped."""
     got: dict[str, list[tuple[int, bytes]]] = {topic: [] for topic in subs.values()}
     while not until(got):
         frame = await asyncio.wait_for(ws.recv(), 120)
         if isinstance(frame, bytes) and frame[0] == 1:
             sub, log_time = struct.unpack_from("<IQ", frame, 1)
             got[subs[sub]].append((log_time, frame[13:]))
+        elif isinstance(frame, bytes) and frame[0] == 2 and clock is not None:
+            clock.append(struct.unpack_from("<Q", frame, 1)[0])
     return got
 
 
@@ -157,6 +162,89 @@ def test_the_live_view_alone_streams_without_a_log(tmp_path):
     assert json.loads(out)["log"] is None and list(tmp_path.iterdir()) == []
     times = [t for t, _ in got["/auv/state"]]
     assert times == [k * 10_000_000 for k in range(STEPS)]  # every control step, on the 100 Hz grid
+
+
+def test_the_stream_carries_the_simulated_clock(tmp_path):
+    """A viewer stamps each live message with the server's clock if the server publishes one (the
+    "time" capability, opcode-2 time messages), and with its own wall clock if not (Foxglove Studio
+    and Lichtblick alike): the stream publishes the simulated time, so a viewer's plots run on
+    simulated seconds from 0 as they do on the log, not on the seconds since it connected (which
+    start late by the run's start-up, and stretch with --realtime)."""
+    async def session(url, p, stderr):
+        ws, channels, info = await connect(url, with_info=True)
+        assert "time" in info["capabilities"]
+        subs = await subscribe(ws, channels, ["/auv/state"])
+        clock: list[int] = []
+        end = STEPS - 1  # the clock reaches the last step's time once the run is over
+        got = await receive(ws, subs, lambda g: len(g["/auv/state"]) >= STEPS and clock
+                            and clock[-1] == g["/auv/state"][end][0], clock)
+        late, late_channels = await connect(url)  # a viewer that comes after the run gets the clock too
+        late_clock: list[int] = []
+        await receive(late, await subscribe(late, late_channels, ["/auv/scene"]),
+                      lambda g: g["/auv/scene"] and late_clock, late_clock)
+        await late.close()
+        await ws.close()
+        return got, clock, late_clock
+
+    (got, clock, late_clock), status, _, err = live_run(tmp_path, (*RUN, "--realtime", "0"), session)
+    assert status == 0, err
+    times = [t for t, _ in got["/auv/state"]]
+    assert clock[0] == 0 and clock[-1] == times[-1] == 1_000_000_000
+    assert clock == sorted(clock) and set(clock) <= set(times)  # each the time of a message it precedes
+    assert late_clock[-1] == times[-1]
+
+
+def test_the_scene_comes_again_once_the_clock_has_started(tmp_path):
+    """Foxglove Studio 1.48's 3D panel drops what it drew in a first frame at time 0 (the seek it
+    handles when its time first changes), and its first frame is at 0 whenever the scene comes
+    before the clock has moved past 0 (the SDK's time messages and data do not keep their order):
+    so during the run the scene is sent again every SCENE_EVERY_S of wall time, and a viewer
+    subscribed from the start gets one after the clock has started."""
+    async def session(url, p, stderr):
+        ws, channels = await connect(url)
+        subs = await subscribe(ws, channels, ["/auv/scene", "/auv/state"])
+        order: list[tuple[str, int, bytes]] = []  # (topic or "time", ns, payload) as they come
+        while sum(topic == "/auv/state" for topic, _, _ in order) < steps:
+            frame = await asyncio.wait_for(ws.recv(), 120)
+            if isinstance(frame, bytes) and frame[0] == 1:
+                sub, log_time = struct.unpack_from("<IQ", frame, 1)
+                order.append((subs[sub], log_time, frame[13:]))
+            elif isinstance(frame, bytes) and frame[0] == 2:
+                order.append(("time", struct.unpack_from("<Q", frame, 1)[0], b""))
+        await ws.close()
+        return order
+
+    duration = 2 * SCENE_EVERY_S  # paced at real time: at least this long on the wall clock
+    steps = round(duration * 100) + 1
+    run = ("run", "--controller", "i_1st", "--mode", "realistic", "--duration", str(duration))
+    order, status, _, err = live_run(tmp_path, run, session)
+    assert status == 0, err
+    scenes = [k for k, (topic, _, _) in enumerate(order) if topic == "/auv/scene"]
+    started = next(k for k, (topic, ns, _) in enumerate(order) if topic == "time" and ns > 0)
+    assert scenes and scenes[-1] > started  # a scene after the clock has moved past 0
+    assert len({order[k][2] for k in scenes}) == 1  # the same scene each time
+
+
+def test_a_viewer_without_the_sdk_subprotocol_is_told_once_why_it_cannot_connect(tmp_path):
+    """foxglove-sdk's server accepts only the subprotocol foxglove.sdk.v1; Foxglove Studio 1.x and
+    Lichtblick before 1.22.1 offer only foxglove.websocket.v1, are refused, and retry every few
+    seconds: one line says why (not one SDK "handshake failed" line per retry)."""
+    async def session(url, p, stderr):
+        for _ in range(3):
+            with pytest.raises(websockets.InvalidStatus):
+                await websockets.connect(url, subprotocols=["foxglove.websocket.v1"])
+        ws, channels = await connect(url)  # a viewer that speaks it still gets the run
+        got = await receive(ws, await subscribe(ws, channels, ["/auv/state"]), lambda g: len(g["/auv/state"]) >= STEPS)
+        await ws.close()
+        return got
+
+    got, status, _, err = live_run(tmp_path, (*RUN, "--realtime", "0"), session)
+    assert status == 0, err
+    assert len(got["/auv/state"]) == STEPS
+    refused = [line for line in err.splitlines() if "refused a client" in line]
+    assert len(refused) == 1, err
+    assert "foxglove.sdk.v1" in refused[0] and "Lichtblick 1.22.1" in refused[0]
+    assert "handshake failed" not in err.replace(refused[0], ""), err
 
 
 def test_pacing_holds_the_run_to_real_time(realistic):
