@@ -60,7 +60,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--log", default=None, metavar="PATH", help="write the run's MCAP log here (.mcap)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing file at --log")
-    live = parser.add_argument_group("live view (Foxglove or Lichtblick: Open connection, Foxglove WebSocket)")
+    live = parser.add_argument_group("live view (the Foxglove app or Lichtblick 1.22.1+: Open connection, Foxglove WebSocket)")
     live.add_argument("--live", action="store_true",
                       help="stream the log's channels (/tf, /auv/scene, /auv/state) over WebSocket as the run goes")
     live.add_argument("--host", default=None, metavar="HOST", help="address to listen on (default 127.0.0.1)")
@@ -296,8 +296,8 @@ def run_live(args: argparse.Namespace, config, model):
     with LiveView(host=host, port=port, realtime=realtime, wait_for_client=args.wait_for_client) as live:
         pace = ("as fast as it goes" if live.realtime == 0 else "at real time" if live.realtime == 1
                 else f"at {live.realtime:g} x real time")
-        print(f"auvmj {NAME}: live view on {live.url}, {pace} (Foxglove or Lichtblick: Open connection, "
-              "Foxglove WebSocket)", file=sys.stderr, flush=True)
+        print(f"auvmj {NAME}: live view on {live.url}, {pace} (the Foxglove app or Lichtblick 1.22.1+: "
+              "Open connection, Foxglove WebSocket)", file=sys.stderr, flush=True)
         if live.wait_for_client:
             print(f"auvmj {NAME}: waiting for a client to subscribe to /auv/state (Ctrl-C stops)", file=sys.stderr,
                   flush=True)
