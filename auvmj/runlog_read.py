@@ -16,19 +16,17 @@ control step) plus a chunk; ``benchmarks/bench_replay_memory.py`` measures it.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import stat
 import struct
 import zlib
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from auvmj.errors import InputError, LogFormatError
+from auvmj.inputs import open_regular
 from auvmj.runlog import (
     FORMAT_FIELDS,
     LOG_FORMAT,
@@ -276,30 +274,7 @@ def _int_field(path: Path, record: dict[str, str], key: str) -> int:
         raise _fail(path, f"has an {META_STATUS!r} record without an integer {key!r}") from None
 
 
-_KINDS = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a device"), (stat.S_ISBLK, "a device"), (stat.S_ISSOCK, "a socket"))
-
-
-@contextlib.contextmanager
-def _open_regular(path: Path) -> Iterator[tuple[object, int]]:
-    """The open file and its size; refuses anything but a regular file without blocking (a FIFO is
-    opened non-blocking and checked before any read)."""
-    try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-    except FileNotFoundError:
-        raise InputError(f"run log {str(path)!r} does not exist") from None
-    except IsADirectoryError:
-        raise InputError(f"run log {str(path)!r} is a directory, not an MCAP file") from None
-    except OSError as exc:
-        raise InputError(f"cannot read run log {str(path)!r}: {exc.strerror or exc}") from None
-    st = os.fstat(fd)
-    if not stat.S_ISREG(st.st_mode):
-        os.close(fd)
-        if stat.S_ISDIR(st.st_mode):
-            raise InputError(f"run log {str(path)!r} is a directory, not an MCAP file")
-        kind = next((k for test, k in _KINDS if test(st.st_mode)), "not a regular file")
-        raise InputError(f"run log {str(path)!r} is {kind}, not a regular file: expected an MCAP file")
-    with open(fd, "rb") as f:
-        yield f, st.st_size
+_WHAT, _EXPECTED = "run log", "an MCAP file"
 
 
 def read_status(path: str | os.PathLike) -> dict[str, str] | None:
@@ -308,7 +283,7 @@ def read_status(path: str | os.PathLike) -> dict[str, str] | None:
     from mcap.reader import make_reader
 
     try:
-        with _open_regular(Path(path)) as (f, _):
+        with open_regular(Path(path), _WHAT, _EXPECTED) as (f, _):
             if f.read(len(_MAGIC)) != _MAGIC:
                 return None
             f.seek(0)
@@ -326,7 +301,7 @@ def read_status(path: str | os.PathLike) -> dict[str, str] | None:
 def read_run_log(path: str | os.PathLike) -> RunLog:
     """Read and check an auvmj run log; see the module docstring for what is checked."""
     p = Path(path)
-    with _open_regular(p) as (f, size):
+    with open_regular(p, _WHAT, _EXPECTED) as (f, size):
         _check_container(p, f, size)
         try:
             records = _read_records(p, f)

@@ -71,6 +71,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import math
 import re
 import tomllib
@@ -79,6 +80,7 @@ from pathlib import Path
 from typing import Any
 
 from auvmj.errors import InputError
+from auvmj.inputs import read_text
 
 MODES = ("ideal", "realistic")  # auvmj.calibration.MODES, without importing the MuJoCo side
 REFERENCE_KINDS = ("step", "steps", "ramp", "sine", "file")
@@ -570,10 +572,9 @@ def _reference(data: Any, source: str, base: ReferenceSpec, base_dir: Path | Non
 def read_reference_csv(path: str, source: str = "scenario") -> tuple[tuple[float, ...], tuple[float, ...]]:
     """The (t_s, theta_ref_deg) columns of a reference CSV; times strictly increasing from >= 0."""
     try:
-        with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))
-    except OSError as exc:
-        raise InputError(f"{source}: reference.path = {path!r}: cannot read it ({exc.strerror or exc})") from None
+        rows = list(csv.reader(io.StringIO(read_text(path, "reference file", "a CSV file"), newline="")))
+    except InputError as exc:
+        raise InputError(f"{source}: reference.path = {path!r}: {exc}") from None
     rows = [r for r in rows if r and any(c.strip() for c in r)]
     header = [c.strip() for c in rows[0]] if rows else []
     if header != ["t_s", "theta_ref_deg"]:
@@ -645,14 +646,10 @@ def loads(text: str, *, source: str = "scenario", base_dir: Path | None = None) 
     return from_dict(data, source=source, base_dir=base_dir)
 
 
-def read_text_file(path: Path, what: str) -> str:
-    """The text of the input file ``path``, or one line naming it as ``what`` (e.g. "scenario")."""
-    try:
-        return path.read_text()
-    except FileNotFoundError:
-        raise InputError(f"{what} {str(path)!r} does not exist") from None
-    except OSError as exc:
-        raise InputError(f"cannot read {what} {str(path)!r}: {exc.strerror or exc}") from None
+def read_text_file(path: Path, what: str, expected: str = "a TOML file") -> str:
+    """The text of the input file ``path``, or one line naming it as ``what`` (e.g. "scenario"):
+    a regular UTF-8 file (:func:`auvmj.inputs.read_text`)."""
+    return read_text(path, what, expected)
 
 
 def load(path: str | Path) -> Scenario:

@@ -137,7 +137,7 @@ def test_the_defaults_are_todays_run():
         ('[reference]\nkind = "ramp"\nrate_deg_s = 0.0\nhold_deg = 2.0', "reference.rate_deg_s = 0.0: must be non-zero"),
         ('[reference]\nkind = "ramp"\nrate_deg_s = 1.0\nhold_deg = -2.0', "must have the sign of reference.rate_deg_s"),
         ('[reference]\nkind = "file"', "reference.path is required"),
-        ('[reference]\nkind = "file"\npath = "/nonexistent/ref.csv"', "cannot read it"),
+        ('[reference]\nkind = "file"\npath = "/nonexistent/ref.csv"', "reference file '/nonexistent/ref.csv' does not exist"),
         ("[plant]\na1 = -1.0", "plant.a1 = -1.0: must be >= 0"),
         ("[plant]\nc = 1.0", "plant.c = 1.0: unknown key; the keys here are b, a1, a0"),
         ("[servo]\nlag_s = 0", "servo.lag_s = 0: must be > 0"),

@@ -350,7 +350,7 @@ def loads(text: str, *, base_dir: Path | None = None) -> Campaign:
 
 
 def _file_hash(path: str) -> str:
-    return hashlib.sha256(scenarios.read_text_file(Path(path), "controller file").encode()).hexdigest()
+    return hashlib.sha256(scenarios.read_text_file(Path(path), "controller file", "a Python file").encode()).hexdigest()
 
 
 def _merged(a: dict, b: dict) -> dict:

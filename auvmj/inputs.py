@@ -1,0 +1,61 @@
+"""Files a command reads: regular files only, opened without blocking, and text decoded as UTF-8.
+
+A scenario, a campaign file or a run log given as a FIFO, a device (``/dev/zero`` never ends, and
+reading it whole would fill the memory) or a directory is refused at once with one line, as is a
+text file that is not UTF-8 (a binary file given where a TOML file goes). Every problem is an
+:class:`~auvmj.errors.InputError` naming the file as ``what`` and what was expected.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import stat
+from collections.abc import Iterator
+from pathlib import Path
+from typing import BinaryIO
+
+from auvmj.errors import InputError
+
+_KINDS = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a device"), (stat.S_ISBLK, "a device"), (stat.S_ISSOCK, "a socket"))
+
+
+@contextlib.contextmanager
+def open_regular(path: str | os.PathLike, what: str, expected: str) -> Iterator[tuple[BinaryIO, int]]:
+    """The open binary file and its size (bytes); anything but a regular file is refused before any
+    read (a FIFO is opened non-blocking, so opening it does not wait for a writer). ``what`` names
+    the file ("run log"), ``expected`` what it should be ("an MCAP file")."""
+    p = Path(path)
+    try:
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except FileNotFoundError:
+        raise InputError(f"{what} {str(p)!r} does not exist") from None
+    except IsADirectoryError:
+        raise InputError(f"{what} {str(p)!r} is a directory, not {expected}") from None
+    except OSError as exc:
+        raise InputError(f"cannot read {what} {str(p)!r}: {exc.strerror or exc}") from None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):
+        os.close(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise InputError(f"{what} {str(p)!r} is a directory, not {expected}")
+        kind = next((k for test, k in _KINDS if test(st.st_mode)), "not a regular file")
+        raise InputError(f"{what} {str(p)!r} is {kind}, not a regular file: expected {expected}")
+    os.set_blocking(fd, True)
+    with open(fd, "rb") as f:
+        yield f, st.st_size
+
+
+def read_text(path: str | os.PathLike, what: str, expected: str = "a text file") -> str:
+    """The UTF-8 text of the regular file ``path``, or one line naming it as ``what``."""
+    with open_regular(path, what, expected) as (f, _):
+        try:
+            data = f.read()
+        except OSError as exc:
+            raise InputError(f"cannot read {what} {str(path)!r}: {exc.strerror or exc}") from None
+    try:
+        return data.decode("utf-8-sig")  # a byte-order mark, as some editors write, is not text
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"{what} {str(path)!r} is not UTF-8 text (byte {exc.start} is 0x{data[exc.start]:02x}): expected {expected}"
+        ) from None
