@@ -9,13 +9,36 @@ import os
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from auvmj import cli
 from conftest import CLI, one_error_line, partial_files, run_cli, start_cli, wait_for
 
+SPEC = Path(__file__).resolve().parents[1] / "campaigns" / "servo_sensitivity.toml"
+
 # --- exit statuses and one-line errors -------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("args", "extra"),
+    [
+        (["fidelity", "--bogus"], "--bogus"),
+        (["run", "--controller", "pd", "--num", "1"], "--num 1"),  # a flag of another command
+        (["plot", "run.mcap"], "run.mcap"),
+        (["replay", "a.mcap", "b.mcap"], "b.mcap"),
+    ],
+)
+def test_an_unknown_argument_is_refused_by_its_command(args, extra, capsys):
+    # Under the command's own usage and name, as every other usage error is, not under auvmj's.
+    with pytest.raises(SystemExit) as stop:
+        cli.main(args)
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"usage: auvmj {args[0]} "), err
+    assert err.rstrip().splitlines()[-1] == f"auvmj {args[0]}: error: unrecognized arguments: {extra}"
+
 
 
 @pytest.mark.parametrize(
@@ -143,6 +166,9 @@ def _long_name(suffix: str) -> str:
         (["fidelity", "--log-dir", "/proc/logs"], "cannot create files in '/proc'"),
         (["fidelity", "--plot", "/proc/f.png"], "cannot create files in '/proc'"),
         (["fidelity", "--plot", "afile/f.png"], "is a file, not a directory"),
+        (["campaign", str(SPEC), "--out", "afile"], "--out 'afile': 'afile' is a file, not a directory"),
+        (["campaign", str(SPEC), "--out", "afile/c"], "--out 'afile/c': 'afile' is a file, not a directory"),
+        (["campaign", str(SPEC), "--out", "/proc/c"], "--out '/proc/c': cannot create files in '/proc'"),
     ],
 )
 def test_unusable_output_paths_are_refused_before_any_work(tmp_path, monkeypatch, capsys, args, expected):
