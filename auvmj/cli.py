@@ -76,8 +76,18 @@ def build_parser() -> argparse.ArgumentParser:
         # argparse %-formats a sub-command's help line (for %(default)s); HELP texts are plain prose
         p = sub.add_parser(module.NAME, help=module.HELP.replace("%", "%%"), description=module.HELP)
         module.register(p)
-        p.set_defaults(_run=module.run)
+        p.set_defaults(_run=module.run, _parser=p)
     return parser
+
+
+def parse_arguments(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> argparse.Namespace:
+    """``parser.parse_args``, except that arguments the command does not know are refused by the
+    command's own parser (``auvmj run: error: unrecognized arguments: ...`` under ``auvmj run``'s
+    usage), not by the top-level one, which would name no command."""
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        args._parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    return args
 
 
 def _silence_stdout() -> None:
@@ -134,7 +144,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             try:
                 with deferred():  # Ctrl-C while the commands import waits for the imports to end
                     parser = build_parser()
-                args = parser.parse_args(argv)
+                args = parse_arguments(parser, argv)
                 with deferred():  # numpy turns an interrupted import of its C extension into an
                     import numpy  # noqa: F401  ImportError; every command needs it, --help does not
                 prefix = f"auvmj {args.command}"

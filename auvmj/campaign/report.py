@@ -21,6 +21,7 @@ import pyarrow as pa
 
 from auvmj.campaign.results import BOOL_METRICS, METRICS, STATUSES, TEXT_METRICS
 from auvmj.campaign.spec import Campaign
+from auvmj.outputs import atomic_write
 
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile
 PLOTTED = ("overshoot_pct", "settling_time_s", "itae")
@@ -112,7 +113,7 @@ def write_report(campaign: Campaign, t: pa.Table, out: str | Path, summary: dict
     import matplotlib.pyplot as plt
 
     root = Path(out)
-    (root / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    _write_text(root / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
     lines = [f"# Campaign {campaign.name}", "", f"{t.num_rows} episodes, spec {campaign.fingerprint}.", ""]
     lines += ["| controller | ok | diverged | error | pass rate (95 % CI) |", "|---|---|---|---|---|"]
     for c, e in summary["controllers"].items():
@@ -128,7 +129,7 @@ def write_report(campaign: Campaign, t: pa.Table, out: str | Path, summary: dict
         ax.boxplot([d if d.size else [np.nan] for d in data], tick_labels=list(campaign.controllers))
         ax.set_title(m)
     fig.tight_layout()
-    fig.savefig(root / "distributions.png", dpi=90)
+    _write_figure(fig, root / "distributions.png")
     plt.close(fig)
     lines += ["", "![distributions](distributions.png)", ""]
     if campaign.criteria:
@@ -157,7 +158,7 @@ def write_report(campaign: Campaign, t: pa.Table, out: str | Path, summary: dict
             ax.legend(fontsize=7)
             fig.tight_layout()
             name = f"pass_rate_{a.key.replace('.', '_')}.png"
-            fig.savefig(root / name, dpi=90)
+            _write_figure(fig, root / name)
             plt.close(fig)
             lines += [f"![pass rate against {a.key}]({name})", ""]
     worst_dir = root / "worst"
@@ -167,12 +168,23 @@ def write_report(campaign: Campaign, t: pa.Table, out: str | Path, summary: dict
         d = campaign.draw(r["episode"])
         path = worst_dir / f"episode-{r['episode']}.toml"
         try:
-            path.write_text(campaign.scenario(d).to_toml())
-            command = f"`auvmj run --scenario {path}`"
+            text = campaign.scenario(d).to_toml()
         except Exception as exc:  # noqa: BLE001 - a value the vehicle cannot take has no scenario
             command = f"(no scenario: {exc})"
+        else:
+            _write_text(path, text)
+            command = f"`auvmj run --scenario {path}`"
         axes_text = ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}" for k, v in d.values.items())
         itae = "-" if r["itae"] is None else f"{r['itae']:.4g}"
         lines.append(f"- episode {r['episode']} ({r['controller']}, {r['status']}, ITAE {itae}; {axes_text}): "
                      f"{command}")
-    (root / "report.md").write_text("\n".join(lines) + "\n")
+    _write_text(root / "report.md", "\n".join(lines) + "\n")
+
+
+def _write_text(path: Path, text: str) -> None:
+    """Each file of the report is written whole or not at all (:func:`auvmj.outputs.atomic_write`)."""
+    atomic_write(path, lambda f: f.write(text.encode()))
+
+
+def _write_figure(fig, path: Path) -> None:
+    atomic_write(path, lambda f: fig.savefig(f, dpi=90, format="png"))

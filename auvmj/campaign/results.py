@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +24,7 @@ import pyarrow.parquet as pq
 
 from auvmj.errors import InputError
 from auvmj.linear.metrics import StepMetrics, TrackingMetrics
+from auvmj.outputs import atomic_write
 
 _FIELDS = [f for f in (*dataclasses.fields(StepMetrics), *dataclasses.fields(TrackingMetrics)) if f.name != "window_s"]
 METRICS: tuple[str, ...] = tuple(f.name for f in _FIELDS)
@@ -94,9 +94,8 @@ class ResultsDir:
 
     def write(self, campaign, batch: int, rows: list[dict[str, Any]]) -> None:
         final = self.parts / f"part-{batch:06d}.parquet"
-        temporary = self.parts / f".part-{batch:06d}.parquet.{os.getpid()}"
-        pq.write_table(table(campaign, rows), temporary)
-        os.replace(temporary, final)
+        rows_table = table(campaign, rows)
+        atomic_write(final, lambda f: pq.write_table(rows_table, f))
 
     def read(self, campaign) -> pa.Table:
         """Every row so far, sorted by episode."""
@@ -107,6 +106,4 @@ class ResultsDir:
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    temporary = path.with_name(f".{path.name}.{os.getpid()}")
-    temporary.write_text(text)
-    os.replace(temporary, path)
+    atomic_write(path, lambda f: f.write(text.encode()))

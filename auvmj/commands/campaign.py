@@ -30,6 +30,7 @@ def run(args: argparse.Namespace) -> int:
     from auvmj.campaign import spec
     from auvmj.campaign.execute import LocalBackend, RayBackend, run_campaign
     from auvmj.campaign.report import summarize, write_report
+    from auvmj.outputs import check_output_dir
     from auvmj.sim.batch import default_threads
 
     for flag, value in (("--workers", args.workers), ("--threads", args.threads)):
@@ -39,6 +40,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--min-pass-rate {args.min_pass_rate}: expected a fraction in [0, 1]")
     if args.ray is not None and args.workers is not None:
         raise InputError("--workers is for the local pool; with --ray the cluster's CPUs run the batches")
+    check_output_dir(args.out, flag="--out", create=False)  # made once the spec is read and checked
     campaign = spec.load(args.spec)
     if args.min_pass_rate is not None and not campaign.criteria:
         raise InputError("--min-pass-rate needs a [criteria] table in the campaign file")
