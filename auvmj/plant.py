@@ -114,7 +114,10 @@ class PitchPlant:
         return control.tf(self.num, self.den)
 
     def __str__(self) -> str:
-        return f"{self.b:g} / (s^2 + {self.a1:g} s + {self.a0:g})"
+        def term(value: float, power: str) -> str:  # "- 1 s", not "+ -1 s"
+            return f"{'-' if value < 0 else '+'} {abs(value):g}{power}"
+
+        return f"{self.b:g} / (s^2 {term(self.a1, ' s')} {term(self.a0, '')})"
 
 
 # Hassaan (2025), eq. 1.

@@ -113,3 +113,23 @@ def test_plot_writes_a_png(tmp_path, capsys):
     assert main(["plot", "--out", str(out)]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["plot", "--out", str(tmp_path / "fig9.svg")]) == 2
+
+
+def test_every_cell_of_the_text_table_is_filled(capsys):
+    # The plant has no stern-plane command: its cell says so rather than staying blank.
+    assert main(["table"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    header = next(i for i, line in enumerate(lines) if line.startswith("id "))
+    rows = lines[header + 1: header + 7]
+    assert [r.split()[0] for r in rows] == ["plant", "pd_i", "i_pd", "i_1st", "i_2nd", "pd"]
+    widths = {len(r) for r in rows}
+    assert widths == {len(lines[header])}, rows  # no row stops short of the last column
+    assert rows[0].split()[-1] == "n/a"
+
+
+@pytest.mark.parametrize("den", [["1", "-1", "2"], ["1", "1", "0"]])
+def test_an_unstable_plant_names_the_flag(den, capsys):
+    assert main(["table", "--num", "1", "--den", *den]) == 2
+    line = capsys.readouterr().err.strip()
+    assert line.startswith(f"auvmj table: error: --den {' '.join(den)}: the plant 1 / (s^2 "), line
+    assert "needs a stable plant" in line and "not asymptotically stable" not in line

@@ -185,7 +185,7 @@ def format_table(rows: list[Row], plant: PitchPlant) -> str:
     lines = [
         f"Table 1 recomputed: plant G(s) = {plant}, unit step, 2 % settling band",
         "'*' marks a figure that does not match the paper at the paper's printed precision;",
-        "peak cmd: the largest stern-plane command (rad per rad of step).",
+        "peak cmd: the largest stern-plane command (rad per rad of step; n/a for the plant, which has no command).",
         "",
         f"{'id':<7}{'controller':<28}{'OS (%)':>10} {'paper':>7}  {'Ts (s)':>10} {'paper':>7}  "
         f"{'e_ss':>10} {'paper':>8}  {'ITAE':>8}  {'peak cmd':>9}",
@@ -200,7 +200,7 @@ def format_table(rows: list[Row], plant: PitchPlant) -> str:
             mark = " " if r.matches[key] else "*"
             cells.append(f"{text:>{width}}{mark}{printed:>{pw}}")
         peak = m.peak_deflection
-        peak_text = "" if peak is None else ("impulse" if peak == float("inf") else f"{peak:.3f}")
+        peak_text = "n/a" if peak is None else ("impulse" if peak == float("inf") else f"{peak:.3f}")
         lines.append(f"{r.id:<7}{r.title:<28}" + "  ".join(cells) + f"  {m.itae:>8.4f}  {peak_text:>9}")
     details = [(r, k, msg) for r in rows for k in paper.FIGURE_KEYS for msg in r.reasons[k]]
     notes = [(r, n) for r in rows for n in r.notes]
