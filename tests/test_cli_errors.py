@@ -40,7 +40,6 @@ def test_an_unknown_argument_is_refused_by_its_command(args, extra, capsys):
     assert err.rstrip().splitlines()[-1] == f"auvmj {args[0]}: error: unrecognized arguments: {extra}"
 
 
-
 @pytest.mark.parametrize(
     ("args", "expected"),
     [
@@ -60,6 +59,24 @@ def test_an_unknown_argument_is_refused_by_its_command(args, extra, capsys):
 def test_bad_numbers_are_one_line_and_exit_2(args, expected, capsys):
     assert cli.main(args) == 2
     assert expected in one_error_line(capsys.readouterr().err, args[0])
+
+
+@pytest.mark.parametrize("physical", [[], ["--on", "realistic"]])
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--amplitude", "nan"], "--amplitude must be finite, got nan"),
+        (["--max-deflection", "nan"], "--max-deflection must be finite, got nan"),
+        (["--max-deflection", "-1"], "--max-deflection -1: expected a"),
+        (["--bound", "i_1st.K_i=5:1"], "--bound 'i_1st.K_i=5:1': expected LO < HI"),
+        (["--bound", "i_1st.K_i=-inf:-1"], "--bound 'i_1st.K_i=-inf:-1': LO and HI must be finite numbers"),
+        (["--bound", "i_1st.z=1:2"], "--bound i_1st.z: i_1st has no tunable parameter 'z'; tunable: K_i, p"),
+    ],
+)
+def test_tune_names_the_flag_before_any_tuning(physical, args, expected, capsys):
+    # One line (no "[1/1] tuning ..." progress first) naming the flag as typed, for either tuner.
+    assert cli.main(["tune", "--controller", "i_1st", *physical, *args]) == 2
+    assert expected in one_error_line(capsys.readouterr().err, "tune")
 
 
 _CRASH = (

@@ -66,13 +66,14 @@ def run_physical(args: argparse.Namespace, bounds: dict) -> int:
         robust_vehicles,
     )
 
+    from auvmj.commands.tune import check_bounds
+
     opts = _checked(args)
     mode = opts["mode"]
     ids = list(dict.fromkeys(args.controller or TUNABLE_IDS))
-    names = {cid: physical_recipe_for(cid)[0].controller_id for cid in ids}  # a user's class: its id, for --bound
-    for cid in bounds:
-        if cid not in names.values():
-            raise InputError(f"--bound names {cid!r}, which is not being tuned ({', '.join(names.values())})")
+    recipes = {cid: physical_recipe_for(cid)[0] for cid in ids}
+    names = {cid: recipe.controller_id for cid, recipe in recipes.items()}  # a user's class: its id, for --bound
+    check_bounds(bounds, {recipe.controller_id: recipe for recipe in recipes.values()})
     bounds = {cid: bounds[names[cid]] for cid in ids if names[cid] in bounds}
     plant = plant_from_arguments(args)
     nominal = nominal_vehicles(plant, mode)

@@ -67,6 +67,9 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def _parse_bounds(items: list[str]) -> dict[str, dict[str, tuple[float, float]]]:
+    """``--bound ID.NAME=LO:HI`` by controller id, each range finite and increasing."""
+    import math
+
     out: dict[str, dict[str, tuple[float, float]]] = {}
     for item in items:
         key, sep, rng = item.partition("=")
@@ -75,10 +78,38 @@ def _parse_bounds(items: list[str]) -> dict[str, dict[str, tuple[float, float]]]
         if not (sep and dot and colon and name):
             raise InputError(f"--bound expects ID.NAME=LO:HI, got {item!r}")
         try:
-            out.setdefault(cid, {})[name] = (float(lo), float(hi))
+            low, high = float(lo), float(hi)
         except ValueError:
             raise InputError(f"--bound {item!r}: LO and HI must be numbers") from None
+        if not (math.isfinite(low) and math.isfinite(high)):
+            raise InputError(f"--bound {item!r}: LO and HI must be finite numbers")
+        if not low < high:
+            raise InputError(f"--bound {item!r}: expected LO < HI")
+        out.setdefault(cid, {})[name] = (low, high)
     return out
+
+
+def check_bounds(bounds: dict[str, dict[str, tuple[float, float]]], recipes: dict) -> None:
+    """Every ``--bound`` names a controller being tuned (``recipes``: id -> its Recipe) and one of its
+    free gains: one line before any tuning starts."""
+    tuned = ", ".join(recipes)
+    for cid, ranges in bounds.items():
+        if cid not in recipes:
+            raise InputError(f"--bound names {cid!r}, which is not being tuned ({tuned})")
+        for name in ranges:
+            if name not in recipes[cid].free:
+                raise InputError(f"--bound {cid}.{name}: {cid} has no tunable parameter {name!r}; tunable: "
+                                 f"{', '.join(recipes[cid].free)}")
+
+
+def _check_linear_step(args: argparse.Namespace) -> None:
+    """``--amplitude`` and ``--max-deflection`` of the linear tuning, named as typed."""
+    from auvmj.plant import require_finite
+
+    if require_finite("--amplitude", args.amplitude) == 0.0:
+        raise InputError("--amplitude must be non-zero (rad): the step the peak command is measured for")
+    if args.max_deflection is not None and not require_finite("--max-deflection", args.max_deflection) > 0.0:
+        raise InputError(f"--max-deflection {args.max_deflection:g}: expected a positive stern-plane command (rad)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -95,13 +126,13 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"{flag} applies to the tuning on the vehicle: add --on ideal or --on realistic")
     if args.amplitude is None:
         args.amplitude = 1.0
+    _check_linear_step(args)
     plant = plant_from_arguments(args)
     ids = args.controller or list(TUNABLE_IDS)
-    names = {cid: recipe_for(cid)[0].controller_id for cid in ids}  # a user's class: its id names its --bound
+    recipes = {cid: recipe_for(cid)[0] for cid in ids}
+    names = {cid: recipe.controller_id for cid, recipe in recipes.items()}  # a user's class: its id names its --bound
     bounds = _parse_bounds(args.bound)
-    for cid in bounds:
-        if cid not in names.values():
-            raise InputError(f"--bound names {cid!r}, which is not being tuned ({', '.join(names.values())})")
+    check_bounds(bounds, {recipe.controller_id: recipe for recipe in recipes.values()})
     results = []
     for i, cid in enumerate(ids, 1):
         if not args.json:
