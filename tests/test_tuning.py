@@ -1,5 +1,7 @@
 """Hybrid tuning: the relations hold, the optimiser is deterministic, bounds and limits are honoured."""
 
+import math
+
 import control
 import numpy as np
 import pytest
@@ -64,3 +66,19 @@ def test_bounds_that_exclude_every_stable_design():
     assert not r.feasible and "within bounds" in r.reason and "unstable loop" in r.reason
     with pytest.raises(InputError, match="lower < upper"):
         tune("i_pd", PAPER_PLANT, bounds={"K_i": (-1.0, -2.0)})
+
+
+def test_tune_takes_the_step_in_degrees_as_run_does(capsys):
+    # --amplitude-deg A is the step of --amplitude radians(A): the same tuning, the same JSON.
+    from auvmj.cli import main
+
+    # PD-I's peak command, 12.83 rad per rad of step, is 0.224 rad for 1 deg and 0.448 rad for 2 deg.
+    common = ["tune", "--controller", "pd_i", "--max-deflection", "0.3", "--json"]
+    assert main([*common, "--amplitude-deg", "1"]) == 0
+    in_degrees = capsys.readouterr().out
+    assert main([*common, "--amplitude", repr(math.radians(1.0))]) == 0
+    assert in_degrees == capsys.readouterr().out
+    assert main([*common, "--amplitude-deg", "2"]) == 1  # beyond 0.3 rad: infeasible
+    capsys.readouterr()
+    assert main([*common, "--amplitude-deg", "1", "--amplitude", "0.1"]) == 2
+    assert capsys.readouterr().err.strip() == "auvmj tune: error: give --amplitude RAD or --amplitude-deg A, not both"

@@ -5,7 +5,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from auvmj.commands._common import add_json_argument, add_plant_arguments, plant_from_arguments, print_json
+from auvmj.commands._common import (
+    add_json_argument,
+    add_plant_arguments,
+    plant_from_arguments,
+    print_json,
+    step_from_degrees,
+)
 from auvmj.errors import InputError
 
 NAME = "tune"
@@ -35,6 +41,10 @@ def register(parser: argparse.ArgumentParser) -> None:
         "--amplitude", type=float, default=None, metavar="RAD",
         help="step amplitude (default 1 rad for the linear tuning's --max-deflection; with --on, the step the "
              "vehicle is tuned for, default 1 deg = 0.017453 rad)",
+    )
+    parser.add_argument(
+        "--amplitude-deg", type=float, default=None, metavar="A",
+        help="the same step in deg, as auvmj run and fidelity take it (instead of --amplitude)",
     )
     parser.add_argument("--seed", type=int, default=0, help="differential-evolution seed (default 0)")
     physical = parser.add_argument_group("tuning on the physical vehicle (--on)")
@@ -116,6 +126,10 @@ def run(args: argparse.Namespace) -> int:
     from auvmj.linear.tuning import TUNABLE_IDS, recipe_for, require_seed, tune
 
     require_seed("--seed", args.seed)
+    if args.amplitude_deg is not None:  # one step, in either unit
+        if args.amplitude is not None:
+            raise InputError("give --amplitude RAD or --amplitude-deg A, not both")
+        args.amplitude = step_from_degrees("--amplitude-deg", args.amplitude_deg)
     if args.on is not None:
         from auvmj.commands._tune_physical import run_physical
 
