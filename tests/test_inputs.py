@@ -46,6 +46,21 @@ def test_every_help_renders(capsys):
         assert out.startswith(f"usage: auvmj {module.NAME}") and "%(" not in out
 
 
+def test_the_commands_help_is_written_one_way():
+    # One style in `auvmj --help`'s list, and the options several commands share described alike:
+    # --mode as the servo model, an output file by what it holds (PNG, XML), not by argparse's OUT.
+    from auvmj.cli import build_parser
+
+    commands = build_parser()._subparsers._group_actions[0].choices
+    for name, parser in commands.items():
+        assert parser.description[0].islower() and not parser.description.endswith("."), name
+        for action in parser._actions:
+            if "--mode" in action.option_strings:
+                assert action.help.startswith("servo model"), (name, action.help)
+            if action.option_strings and action.metavar is None and action.nargs != 0 and not action.choices:
+                raise AssertionError(f"auvmj {name} {action.option_strings[0]}: no metavar, shown as {action.dest.upper()}")
+
+
 # --- negative numbers ---------------------------------------------------------------------------
 
 

@@ -12,8 +12,8 @@ from auvmj.plausibility import report_lines
 
 NAME = "calibrate"
 HELP = (
-    "Calibrate the MuJoCo hull to a pitch model b/(s^2 + a1 s + a0), write its MJCF and check the file by"
-    " linearising it (exit 1 if the check fails)."
+    "calibrate the MuJoCo hull to a pitch model b/(s^2 + a1 s + a0), write its MJCF and check the file by"
+    " linearising it (exit 1 if the check fails)"
 )
 
 # The tolerances for the written file.
@@ -25,9 +25,11 @@ FAILED_SUFFIX = ".failed-check.xml"  # where a written model that misses its tol
 
 def register(parser: argparse.ArgumentParser) -> None:
     add_plant_arguments(parser)
-    parser.add_argument("--out", default="auv_pitch.xml", help="where to write the MJCF (default: %(default)s)")
+    parser.add_argument("--out", default="auv_pitch.xml", metavar="XML",
+                        help="where to write the MJCF (.xml; default: %(default)s)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing file at --out")
-    parser.add_argument("--mode", choices=("ideal", "realistic"), default="ideal", help="default: %(default)s")
+    parser.add_argument("--mode", choices=("ideal", "realistic"), default="ideal",
+                        help="servo model (default ideal)")
     parser.add_argument(
         "--timestep", type=str, default=None, metavar="S",
         help="physics timestep the file is calibrated for, s (default: 0.001; at most 0.01)",

@@ -21,12 +21,13 @@ from auvmj.commands._common import (
 )
 
 NAME = "fidelity"
-HELP = "run all five controllers on the MuJoCo hull and compare with the linear model (exit 1 if out of tolerance)"
+HELP = ("run the five controllers (or those of --controller) on the MuJoCo hull and compare with the linear model "
+        "(exit 1 if out of tolerance)")
 
 
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--amplitude-deg", type=float, default=1.0, metavar="A", help="pitch step (deg, default 1)")
-    parser.add_argument("--mode", choices=("ideal", "realistic", "both"), default="both", help="default both")
+    parser.add_argument("--mode", choices=("ideal", "realistic", "both"), default="both", help="servo model, or both (default both)")
     parser.add_argument(
         "--controller", action="append", default=None, metavar="ID",
         help=f"only these (repeatable, in the order given; a repeated id runs once): {CONTROLLER_HELP}",

@@ -26,7 +26,7 @@ HELP = ("gain, phase, delay and disk margins of each loop broken at the stern-pl
 def register(parser: argparse.ArgumentParser) -> None:
     from auvmj.defaults import DEFAULT_INJECTION_RAD
 
-    parser.add_argument("--mode", choices=("ideal", "realistic"), default="ideal", help="default ideal")
+    parser.add_argument("--mode", choices=("ideal", "realistic"), default="ideal", help="servo model (default ideal)")
     parser.add_argument("--controller", action="append", default=None, metavar="ID",
                         help=f"only these (repeatable): {CONTROLLER_HELP}")
     add_tf_arguments(parser)

@@ -23,7 +23,8 @@ HELP = "write a PNG like the paper's Fig. 9: step responses and stern-plane comm
 def register(parser: argparse.ArgumentParser) -> None:
     add_plant_arguments(parser)
     add_set_argument(parser)
-    parser.add_argument("--out", default="logs/fig9_step_responses.png", help="PNG path (default: %(default)s)")
+    parser.add_argument("--out", default="logs/fig9_step_responses.png", metavar="PNG",
+                        help="where to write the figure (.png; default: %(default)s)")
     parser.add_argument(
         "--window", type=float, default=6.0, metavar="S",
         help=f"time axis length (s, more than 0 and less than {MAX_WINDOW_S:g}; default 6)",

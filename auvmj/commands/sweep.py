@@ -33,7 +33,7 @@ def register(parser: argparse.ArgumentParser) -> None:
         "--amplitudes-deg", type=float, nargs="+", default=list(DEFAULT_AMPLITUDES_DEG), metavar="A",
         help="pitch steps in deg (default: %(default)s)",
     )
-    parser.add_argument("--mode", choices=("ideal", "realistic"), default="realistic", help="default realistic")
+    parser.add_argument("--mode", choices=("ideal", "realistic"), default="realistic", help="servo model (default realistic)")
     parser.add_argument("--duration", type=float, default=15.0, metavar="S", help="episode length (s, default 15)")
     parser.add_argument("--no-anti-windup", action="store_true", help="let the integrators wind up")
     add_set_argument(parser)

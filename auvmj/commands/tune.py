@@ -46,7 +46,7 @@ def register(parser: argparse.ArgumentParser) -> None:
         "--amplitude-deg", type=float, default=None, metavar="A",
         help="the same step in deg, as auvmj run and fidelity take it (instead of --amplitude)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="differential-evolution seed (default 0)")
+    parser.add_argument("--seed", type=int, default=0, metavar="N", help="differential-evolution seed (default 0)")
     physical = parser.add_argument_group("tuning on the physical vehicle (--on)")
     physical.add_argument(
         "--on", default=None, metavar="MODE",
