@@ -265,9 +265,11 @@ def run_margins(controller_ids: Sequence, mode: str = "ideal", *, amplitude_rad:
     return rows
 
 
-def _fmt(x: float | None, spec: str) -> str:
-    """``x`` in ``spec`` ('9.4g'); None (an infinite margin) as 'inf' in the same width."""
-    return f"{'inf':>{spec.split('.')[0]}}" if x is None else format(x, spec)
+def _fmt(x: float | None, spec: str, missing: str = "inf") -> str:
+    """``x`` in ``spec`` ('9.4g'); None as ``missing`` in the same width: 'inf' for an infinite margin,
+    'none' for a crossover that does not exist, 'n/a' for a figure that cannot be had (a difference
+    with an infinite side, the disk margin of a measured response)."""
+    return f"{missing:>{spec.split('.')[0]}}" if x is None else format(x, spec)
 
 
 def format_report(rows: Sequence[MarginsRow]) -> str:
@@ -279,13 +281,13 @@ def format_report(rows: Sequence[MarginsRow]) -> str:
         for side, m in (("linear", r.linear), ("physical", r.physical)):
             lines.append(f"{r.id:<{w}} {r.mode:<9} {side:<8} {_fmt(m.gain_margin, '9.4g')} "
                          f"{_fmt(m.phase_margin_deg, '8.3f')} {_fmt(m.delay_margin_s, '8.4f')} "
-                         f"{_fmt(m.gain_crossover_rad_s, '8.4f')} {_fmt(m.phase_crossover_rad_s, '8.4f')} "
-                         f"{'' if m.disk_margin is None else format(m.disk_margin, '6.3f'):>6} "
-                         f"{_fmt(m.vector_margin, '6.3f')}")
+                         f"{_fmt(m.gain_crossover_rad_s, '8.4f', 'none')} {_fmt(m.phase_crossover_rad_s, '8.4f', 'none')} "
+                         f"{_fmt(m.disk_margin, '6.3f', 'n/a')} {_fmt(m.vector_margin, '6.3f')}")
         verdict = {True: "within tolerance", False: "OUT OF TOLERANCE", None: "reported (realistic)"}[r.within_tolerance]
         d = r.delta
-        lines.append(f"{'':<{w}} {'':<9} {'delta':<8} {_fmt(d['gain_margin'], '9.3g')} {_fmt(d['phase_margin_deg'], '8.3f')} "
-                     f"{_fmt(d['delay_margin_s'], '8.4f')}  {verdict}; injection {r.measurement.amplitude_rad:g} rad, "
+        lines.append(f"{'':<{w}} {'':<9} {'delta':<8} {_fmt(d['gain_margin'], '9.3g', 'n/a')} "
+                     f"{_fmt(d['phase_margin_deg'], '8.3f', 'n/a')} {_fmt(d['delay_margin_s'], '8.4f', 'n/a')}  "
+                     f"{verdict}; injection {r.measurement.amplitude_rad:g} rad, "
                      f"max step change {r.measurement.max_command_change_rad:.3g} rad "
                      f"(limit {r.measurement.rate_limit_step_rad:.3g})")
         for key, why in {**r.linear.reasons, **r.physical.reasons}.items():

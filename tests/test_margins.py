@@ -97,6 +97,22 @@ def test_ideal_mode_measured_margins_match_linear(capsys):
     assert "w = 0" in pd["physical"]["reasons"]["gain_margin"]
 
 
+def test_the_text_table_says_what_each_missing_figure_is(capsys):
+    # PD's loop: infinite phase and delay margins, no gain crossover, a gain margin the sines cannot
+    # measure, no disk margin of a measured response. Each cell says which; none is blank, and a
+    # difference with an infinite side is not itself "inf".
+    from auvmj.cli import main
+
+    assert main(["margins", "--controller", "pd"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    header, linear, physical, delta = lines[0].split(), lines[1].split(), lines[2].split(), lines[3].split()
+    assert header == ["id", "mode", "side", "GM", "PM", "deg", "DM", "s", "w_gc", "w_pc", "disk", "vector"]
+    assert linear[3:8] == ["33.43", "inf", "inf", "none", "0.0000"]  # GM = 1/|L(0)|, PM and DM infinite
+    assert physical[3:7] == ["inf", "inf", "inf", "none"] and physical[8] == "n/a"
+    assert len(physical) == len(linear) == 10
+    assert delta[:4] == ["delta", "n/a", "n/a", "n/a"]
+
+
 def test_the_injection_check_can_fail():
     # Realistic mode: 100 Hz steps; a 0.2 rad sine at 12.5 rad/s changes the command by ~0.025 rad per step,
     # far past 90 deg/s x 1 ms; 1e-3 rad stays below it.
