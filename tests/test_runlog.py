@@ -516,6 +516,22 @@ def test_replay_json_recomputes_the_stored_metrics(tmp_path, capsys):
             assert out["stored"][name] == out["recomputed"][name] == value
 
 
+def test_replay_of_a_run_recomputes_every_stored_figure_under_its_own_name(tmp_path, capsys):
+    # A run stores the step metrics' window_s and the tracking figures' tracking_window_s; replay
+    # recomputed both into one window_s, the tracking one over the step one. Ideal mode logs every
+    # physics step, so every figure comes back as stored.
+    log = tmp_path / "run.mcap"
+    assert cli.main(["run", "--controller", "pd_i", "--duration", "5", "--log", str(log)]) == 0
+    capsys.readouterr()
+    assert cli.main(["replay", str(log), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    stored, recomputed = out["stored"], out["recomputed"]
+    assert set(recomputed) == set(stored)
+    assert stored["window_s"] == pytest.approx(5.0) and stored["tracking_window_s"] == pytest.approx(3.0)
+    for name in ("window_s", "tracking_window_s", "overshoot_pct", "settling_time_s", "rms_error_deg"):
+        assert recomputed[name] == pytest.approx(stored[name], rel=1e-9), name
+
+
 def test_replay_report_shows_stored_beside_recomputed(tmp_path, capsys):
     path, stored = _step_response_log(tmp_path / "run.mcap")
     assert cli.main(["replay", str(path)]) == 0

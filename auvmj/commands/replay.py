@@ -50,11 +50,11 @@ def _run_number(log, key: str, default: float | None = None) -> float:
 def recompute_metrics(log) -> dict[str, object]:
     """The step metrics of a :class:`~auvmj.runlog_read.RunLog`, recomputed from its signals."""
     from auvmj.errors import InputError, LogFormatError
-    from auvmj.linear.metrics import SETTLING_BAND, signal_metrics, tracking_metrics
+    from auvmj.linear.metrics import SETTLING_BAND, metrics_dict, signal_metrics, tracking_metrics
     from auvmj.runlog import STATE_FIELDS
 
     run = log.metadata.get(RUN_RECORD, {})
-    out: dict[str, object] = {}
+    step = tracking = None
     try:
         if run.get("reference_kind", "step") == "step":  # version 1 logs: always a step
             amplitude = _run_number(log, "amplitude_rad")
@@ -64,18 +64,17 @@ def recompute_metrics(log) -> dict[str, object]:
             if u_name not in STATE_FIELDS:
                 raise LogFormatError(f"run log {str(log.path)!r}: {RUN_RECORD}.metrics_u = {u_name!r} is not one "
                                      f"of {', '.join(STATE_FIELDS)}")
-            out.update(signal_metrics(log.time_s, log.theta, amplitude=amplitude, u=log.signal(u_name), t_step=t_step,
-                                      band=band).to_dict())
+            step = signal_metrics(log.time_s, log.theta, amplitude=amplitude, u=log.signal(u_name), t_step=t_step,
+                                  band=band)
         if "transient_s" in run:  # version 2: the tracking and actuator figures
             transient = _run_number(log, "transient_s")
             if log.steps and log.time_s[-1] > transient:
                 rate = None if run.get("rate_limit_rad_s", "none") == "none" else _run_number(log, "rate_limit_rad_s")
-                out.update(tracking_metrics(log.time_s, log.theta, log.theta_ref, log.delta, transient_s=transient,
-                                            limit_rad=_run_number(log, "deflection_limit_rad"),
-                                            rate_limit_rad_s=rate).to_dict())
+                tracking = tracking_metrics(log.time_s, log.theta, log.theta_ref, log.delta, transient_s=transient,
+                                            limit_rad=_run_number(log, "deflection_limit_rad"), rate_limit_rad_s=rate)
     except InputError as exc:
         raise InputError(f"cannot recompute the metrics of {str(log.path)!r} ({log.status} run): {exc}") from None
-    return out
+    return metrics_dict(step, tracking)  # the keys the run stored (the tracking window: tracking_window_s)
 
 
 def _finite_or_none(value: object) -> object:

@@ -315,6 +315,17 @@ class TrackingMetrics:
         return asdict(self)
 
 
+def metrics_dict(metrics: StepMetrics | None, tracking: TrackingMetrics | None) -> dict:
+    """The step metrics (if a step) and the tracking figures (if measured), as one flat mapping.
+
+    Both have a ``window_s`` (the step metrics': the response after the step; the tracking figures':
+    after the transient), so the tracking one is ``tracking_window_s`` here."""
+    out = metrics.to_dict() if metrics is not None else {}
+    if tracking is not None:
+        out.update({("tracking_window_s" if k == "window_s" else k): v for k, v in tracking.to_dict().items()})
+    return out
+
+
 def tracking_metrics(
     t,
     theta,

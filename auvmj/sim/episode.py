@@ -26,6 +26,7 @@ from auvmj.linear.metrics import (
     StepMetrics,
     TrackingMetrics,
     check_step_amplitude,
+    metrics_dict,
     signal_metrics,
     tracking_metrics,
 )
@@ -96,17 +97,6 @@ class Episode:
 
     def metrics_dict(self) -> dict:
         return metrics_dict(self.metrics, self.tracking)
-
-
-def metrics_dict(metrics: StepMetrics | None, tracking: TrackingMetrics | None) -> dict:
-    """The step metrics (if a step) and the tracking figures (if measured), as one flat mapping.
-
-    Both have a ``window_s`` (the step metrics': the response after the step; the tracking figures':
-    after the transient), so the tracking one is ``tracking_window_s`` here."""
-    out = metrics.to_dict() if metrics is not None else {}
-    if tracking is not None:
-        out.update({("tracking_window_s" if k == "window_s" else k): v for k, v in tracking.to_dict().items()})
-    return out
 
 
 def _model_for(mode: str, model=None):
