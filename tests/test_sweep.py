@@ -35,6 +35,22 @@ def test_sweep_cli(capsys):
     assert "non-zero" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(("sets", "missing"), [
+    (["--set", "pd.K_pc=0"], 3),  # a loop that does not follow the step: no overshoot, no settling time
+    ([], 0),
+])
+def test_sweep_table_has_every_cell(sets, missing, capsys):
+    # The linear loop of a PD with K_pc = 0 has no overshoot or settling time: the report says n/a
+    # (it was an internal error: None formatted as a number; empty cells for the differences).
+    assert main(["sweep", "--controller", "pd", *sets, "--amplitudes-deg", "1", "--duration", "3"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    header = next(i for i, line in enumerate(lines) if line.lstrip().startswith("step deg"))
+    row = lines[header + 1].split()
+    assert len(row) == 9, row  # every column filled
+    assert row.count("n/a") == missing, row
+    assert ("overshoot n/a" in lines[1]) == bool(sets)
+
+
 def test_sweep_plot_is_written_and_its_path_checked_first(tmp_path, capsys):
     png = tmp_path / "sweep.png"
     assert main(["sweep", "--controller", "i_1st", "--amplitudes-deg", "1", "2.6", "--duration", "4",
