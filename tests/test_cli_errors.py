@@ -54,6 +54,9 @@ def test_an_unknown_argument_is_refused_by_its_command(args, extra, capsys):
         (["run", "--controller", "pd", "--set", "pd.K_pc=1e308", "--duration", "0.1", "--allow-unstable"],
          "overflow float64"),
         (["run", "--controller", "pd_i", "--set", "pd_i.K_i=1e308", "--duration", "0.1"], "polynomial overflows double precision"),
+        # fidelity has no --allow-unstable: it names the command that has, not the Python keyword
+        (["fidelity", "--controller", "tf", "--tf-num", "0", "1e-9", "--tf-den", "1", "0", "--no-logs"],
+         "not in the left half-plane); auvmj run --allow-unstable runs it anyway"),
     ],
 )
 def test_bad_numbers_are_one_line_and_exit_2(args, expected, capsys):

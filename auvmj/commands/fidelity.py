@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     rows = run_fidelity(
         amplitude_rad=amplitude, modes=modes, controller_ids=ids, duration_s=args.duration,
         log_dir=None if args.no_logs else args.log_dir, progress=progress_printer(NAME, quiet=args.json),
-        names={"duration_s": "--duration"}, **engine_options(args),
+        names={"duration_s": "--duration", "allow_unstable": "auvmj run --allow-unstable"}, **engine_options(args),
     )
     if args.plot is not None:
         from auvmj.fidelity import plot_fidelity
