@@ -170,3 +170,14 @@ def test_the_shipped_scenarios_load_and_run_from_the_cli(capsys):
     assert "--amplitude-deg applies only to a step reference" in capsys.readouterr().err
     assert main(["run", "--scenario", str(SCENARIO_DIR / "slow_servo.toml")]) == 2
     assert "no controller" in capsys.readouterr().err
+
+
+def test_a_run_without_a_tracking_window_says_so(capsys):
+    # --transient as long as the run: no tracking figures to report, and the report says why.
+    from auvmj.cli import main
+
+    assert main(["run", "--controller", "pd", "--duration", "3", "--transient", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "RMS tracking error" not in out
+    assert out.rstrip().splitlines()[-1] == ("  (no tracking and actuator figures: the transient, 3 s, lasts the "
+                                             "whole 3 s run; --transient sets it)")

@@ -276,6 +276,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {name:<26}{shown}")
     if episode.tracking is not None:
         print(f"  (tracking and actuator figures over t >= {episode.tracking.transient_s:g} s)")
+    else:  # the transient lasts the whole run: said, not left out silently
+        print(f"  (no tracking and actuator figures: the transient, {scenario.transient_s:g} s, lasts the whole "
+              f"{scenario.duration_s:g} s run; --transient sets it)")
     if episode.saturated:
         print("  the stern-plane command saturated during the run")
     if episode.log_path is not None:
