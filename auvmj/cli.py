@@ -197,17 +197,17 @@ def _report(exc: BaseException, prefix: str, stdout: _WatchedStream) -> int:
     from auvmj.outputs import USER_ERRNOS, cause
 
     exc = _interruption_behind(exc) or exc
+    notes = "; ".join(getattr(exc, "__notes__", ()))  # what the command adds (campaign: how to resume)
     if isinstance(exc, Interrupted):
-        _say(f"{prefix}: interrupted ({exc.name})")
+        _say(f"{prefix}: interrupted ({'; '.join(filter(None, (exc.name, notes)))})")
         return 128 + exc.signum
     if isinstance(exc, KeyboardInterrupt):
-        _say(f"{prefix}: interrupted")
+        _say(f"{prefix}: interrupted" + (f" ({notes})" if notes else ""))
         return 128 + signal.SIGINT
     if isinstance(exc, BrokenPipeError):
         _silence_stdout()
         return EXIT_BROKEN_PIPE
     if isinstance(exc, AuvmjError):
-        notes = "; ".join(getattr(exc, "__notes__", ()))
         _say(_one_line(f"{prefix}: error: {exc}" + (f" ({notes})" if notes else "")))
         return EXIT_BAD_INPUT
     if isinstance(exc, OSError):

@@ -216,6 +216,8 @@ def test_ctrl_c_then_resume_equals_an_uninterrupted_run(tmp_path):
     assert proc.returncode == 130, err
     finished = len(list((out / "results").glob("part-*.parquet")))
     assert 1 <= finished < len(c.batches())
+    last = err.decode().strip().splitlines()[-1]  # what was saved and how to go on, in the one line
+    assert last == f"auvmj campaign: interrupted ({finished} of {len(c.batches())} batches saved in {out}: --resume continues)"
     assert main(["campaign", str(p), "--out", str(out), "--resume", "--workers", "1", "--json"]) == 0
     rows = rows_of(c, out)
     assert [r["episode"] for r in rows] == list(range(c.episodes))

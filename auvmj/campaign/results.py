@@ -90,6 +90,12 @@ class ResultsDir:
         self.parts.mkdir(parents=True, exist_ok=True)
         for stale in self.parts.glob(".*"):  # temporaries of batches that were in flight
             stale.unlink()
+        return self.finished()
+
+    def finished(self) -> set[int] | None:
+        """The batch numbers whose part file is written; None before the directory holds a campaign."""
+        if not (self.root / MANIFEST).is_file():
+            return None
         return {int(p.stem.removeprefix("part-")) for p in self.parts.glob("part-*.parquet")}
 
     def write(self, campaign, batch: int, rows: list[dict[str, Any]]) -> None:

@@ -50,8 +50,16 @@ def run(args: argparse.Namespace) -> int:
     else:
         backend = LocalBackend(args.workers)
         threads = args.threads or (1 if backend.workers > 1 else default_threads())
-    results = run_campaign(campaign, args.out, backend, threads=threads, resume=args.resume,
-                           progress=not args.json)
+    try:
+        results = run_campaign(campaign, args.out, backend, threads=threads, resume=args.resume,
+                               progress=not args.json)
+    except KeyboardInterrupt as exc:  # what was saved, and how to go on, in the one line of the interruption
+        from auvmj.campaign.results import ResultsDir
+
+        saved = ResultsDir(args.out).finished()
+        if saved is not None:
+            exc.add_note(f"{len(saved)} of {len(campaign.batches())} batches saved in {args.out}: --resume continues")
+        raise
     table = results.read(campaign)
     summary = summarize(campaign, table)
     write_report(campaign, table, args.out, summary)
