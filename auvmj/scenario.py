@@ -187,7 +187,7 @@ def one_of(*choices: str):
 
 def times_list(value: Any) -> tuple[float, ...]:
     if not isinstance(value, list) or not value:
-        raise _Invalid("must be a non-empty list of times (s)")
+        raise _Invalid("must be a non-empty list of times")
     xs = tuple(non_negative(v) for v in value)
     if any(b <= a for a, b in zip(xs, xs[1:])):
         raise _Invalid("must increase strictly")
@@ -196,7 +196,7 @@ def times_list(value: Any) -> tuple[float, ...]:
 
 def angles_list(value: Any) -> tuple[float, ...]:
     if not isinstance(value, list) or not value:
-        raise _Invalid("must be a non-empty list of angles (deg)")
+        raise _Invalid("must be a non-empty list of angles")
     return tuple(pitch_angle(v) for v in value)
 
 
@@ -736,8 +736,10 @@ def with_overrides(
         text = str(exc)
         if not text.startswith("flags: "):
             raise
-        # name the flags the user typed, not the keys they set
-        for key in sorted(FLAG_NAMES, key=len, reverse=True):
+        # name the flags the user typed, not the keys they set; a key the scenario set keeps its name
+        given = {f"{name}.{key}" if isinstance(value, dict) else name
+                 for name, value in table.items() for key in (value if isinstance(value, dict) else (None,))}
+        for key in sorted(given & set(FLAG_NAMES), key=len, reverse=True):
             text = re.sub(rf"(?<![\w.]){re.escape(key)}\b", FLAG_NAMES[key], text)
         raise InputError(text.removeprefix("flags: ")) from None
 

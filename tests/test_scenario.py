@@ -250,6 +250,25 @@ def test_amplitude_flag_only_for_a_step_and_flag_errors_name_the_flag():
         S.with_overrides(S.DEFAULT_SCENARIO, controller="lqr")
 
 
+def test_a_value_the_scenario_set_is_named_as_its_key_not_as_a_flag(tmp_path, capsys):
+    # Only the flags given are named as flags; what the file set keeps its key (the user looks for it
+    # there, not on the command line).
+    late_step = S.loads("[reference]\ntime_s = 3.0")
+    with pytest.raises(InputError, match=r"^--duration \(2 s\) must be longer than reference.time_s \(3 s\)$"):
+        S.with_overrides(late_step, duration_s=2.0)
+    with pytest.raises(InputError, match=r"^duration_s \(2 s\) must be longer than --step-time \(3 s\)$"):
+        S.with_overrides(S.loads("duration_s = 2.0"), step_time_s=3.0)
+    from auvmj.cli import main
+
+    (tmp_path / "rate.toml").write_text("control_rate_hz = 7.0\n")
+    assert main(["run", "--controller", "pd", "--scenario", str(tmp_path / "rate.toml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"auvmj run: error: scenario {str(tmp_path / 'rate.toml')!r}: control_rate_hz 7 Hz: its "
+                          "period 0.142857 s is not a whole number of physics steps"), err
+    assert main(["run", "--controller", "pd", "--scenario", str(tmp_path / "rate.toml"), "--control-rate", "9"]) == 2
+    assert capsys.readouterr().err.startswith("auvmj run: error: --control-rate 9 Hz: its period")
+
+
 # --- sensors --------------------------------------------------------------------------------------
 
 

@@ -227,8 +227,26 @@ def episode_of(scenario, args: argparse.Namespace):
 
     config = dataclasses.replace(scenario.episode_config(), allow_unstable=args.allow_unstable)
     model = scenario.build_model()
-    check_episode(config, model, names=EPISODE_FLAGS)
+    check_episode(config, model, names=_episode_names(args))
     return config, model
+
+
+# The scenario key behind each checked field, and the flag that overrides it.
+_SCENARIO_KEYS = {"duration_s": ("duration_s", "duration"), "step_time_s": ("reference.time_s", "step_time"),
+                  "control_rate_hz": ("control_rate_hz", "control_rate")}
+
+
+def _episode_names(args: argparse.Namespace) -> dict[str, str]:
+    """What the run's checks call each field: the flag, or, for a value the scenario file set and no
+    flag overrode, its key in that file (a control_rate_hz written in a scenario is not --control-rate)."""
+    names = dict(EPISODE_FLAGS)
+    source = args.scenario or args.scenario_from
+    if source is not None:
+        where = f"scenario {source!r}" if args.scenario else f"the scenario of {source!r}"
+        for field, (key, attribute) in _SCENARIO_KEYS.items():
+            if getattr(args, attribute) is None:
+                names[field] = f"{where}: {key}"
+    return names
 
 
 def run(args: argparse.Namespace) -> int:
