@@ -112,6 +112,8 @@ def _import_file(path: Path, ref: str):
     if not path.is_file():
         raise InputError(f"controller {ref!r}: no file {str(path)!r}")
     spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None:  # Python imports only its own suffixes by path
+        raise InputError(f"controller {ref!r}: {str(path)!r} is not a Python file: expected path/to/file.py:Class")
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module  # dataclasses and pickling look the module up by name
     try:

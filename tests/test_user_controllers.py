@@ -65,6 +65,7 @@ def files(tmp_path):
     (tmp_path / "law.py").write_text(PROPORTIONAL)
     (tmp_path / "broken.py").write_text("def oops(:\n")
     (tmp_path / "raises.py").write_text("import no_such_module_here\n")
+    (tmp_path / "mypd.toml").write_text(MY_PD)
     return tmp_path
 
 
@@ -166,6 +167,8 @@ def test_a_scenario_names_a_file_beside_it_and_tf(files):
         (["--controller", "{d}/broken.py:X"], "cannot import '{d}/broken.py': SyntaxError: invalid syntax (line 1)"),
         (["--controller", "{d}/raises.py:X"], "ModuleNotFoundError: No module named 'no_such_module_here'"),
         (["--controller", "{d}/missing.py:X"], "no file '{d}/missing.py'"),
+        # a file that is there but not Python by its name (a scenario given where the class goes)
+        (["--controller", "{d}/mypd.toml:MyPD"], "'{d}/mypd.toml' is not a Python file: expected path/to/file.py:Class"),
         (["--controller", "no_such_pkg.mod:X"], "cannot import module 'no_such_pkg.mod'"),
         (["--controller", "{d}/mypd.py:Nope"], "has no class 'Nope'; its controller classes: MyPD"),
         (["--controller", "{d}/mypd.py:NotAController"], "NotAController is not a controllers.Controller subclass"),
