@@ -1,4 +1,5 @@
-"""``auvmj run``: one controller, headless, against the MuJoCo hull; prints the run's metrics."""
+"""``auvmj run``: one controller, headless, against the MuJoCo hull; prints the run's metrics.
+Several (``--controller all``, ``--controller`` repeated): one row each."""
 
 from __future__ import annotations
 
@@ -22,7 +23,8 @@ from auvmj.commands._common import (
 from auvmj.errors import InputError
 
 NAME = "run"
-HELP = "run one controller in the physical loop (dm_control + MuJoCo) under a scenario and print its metrics"
+HELP = ("run one controller in the physical loop (dm_control + MuJoCo) under a scenario and print its metrics; "
+        "several (--controller all, repeated --controller): one row each")
 
 
 def register(parser: argparse.ArgumentParser) -> None:
