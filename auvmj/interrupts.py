@@ -16,11 +16,14 @@ from __future__ import annotations
 
 import contextlib
 import signal
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from typing import ContextManager, TypeVar
 
 from auvmj.errors import Interrupted
 
 UNWIND_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
+
+T = TypeVar("T")
 
 _depth = 0  # nesting of deferred() blocks
 _pending: int | None = None  # a signal that arrived inside one
@@ -70,3 +73,12 @@ def deferred() -> Iterator[None]:
         if _depth == 0 and _pending is not None:
             signum, _pending = _pending, None
             _raise_for(signum)
+
+
+def enter_held(stack: contextlib.ExitStack, make: Callable[[], ContextManager[T]]) -> T:
+    """``make()`` entered on ``stack``, signals held (:func:`deferred`) from before it is made until the
+    stack owns its exit. A writer whose constructor creates a temporary file (the run log) is then
+    always cleaned up: ``w = Writer(...)`` followed by ``with w:`` leaves a window after the
+    constructor returns in which a signal unwinds past both, and the file stays behind."""
+    with deferred():
+        return stack.enter_context(make())

@@ -160,3 +160,27 @@ def test_the_log_keeps_the_permissions_of_a_plain_file(tmp_path):
     os.umask(umask)
     assert path.stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's 0600
     np.testing.assert_array_equal(read_run_log(path).theta, values[:, 0])
+
+
+@pytest.mark.parametrize("where", ["run", "batch"])
+def test_a_signal_just_after_the_log_file_is_created_leaves_no_file(tmp_path, monkeypatch, capsys, where):
+    """SIGTERM delivered as the writer's constructor returns, its temporary file on disk: the window in
+    which ``log = RunLogWriter(...)`` had been made but no ``with`` owned it yet. The real writer, the
+    real signal and the CLI's handlers; only the moment is chosen. Nothing may be left."""
+    import signal
+
+    real_init = RunLogWriter.__init__
+
+    def init_then_signal(self, *args, **kwargs):
+        real_init(self, *args, **kwargs)
+        assert partial_files(tmp_path)  # the file exists at this moment
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(RunLogWriter, "__init__", init_then_signal)
+    monkeypatch.chdir(tmp_path)
+    argv = {"run": ["run", "--controller", "pd", "--duration", "0.5", "--log", "run.mcap"],
+            # fidelity writes its logs from the batched episodes' signals (write_episode_log)
+            "batch": ["fidelity", "--controller", "pd", "--mode", "ideal", "--duration", "0.5", "--log-dir", "."]}
+    assert cli.main(argv[where]) == 143
+    assert "interrupted" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []

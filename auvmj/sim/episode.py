@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from auvmj.errors import AuvmjWarning, InputError, UnstableDesignError
+from auvmj.interrupts import enter_held
 from auvmj.linear.metrics import (
     SETTLING_BAND,
     StepMetrics,
@@ -329,13 +330,13 @@ class EpisodeRunner:
             metadata = _run_metadata(
                 config, controller.controller, self.control_rate_hz, self.physics_timestep_s, model
             )
-            log = RunLogWriter(
-                log_path, geometry=log_geometry(model.vehicle, physics.model.ptr), metadata=metadata,
-                overwrite=overwrite,
-            )
-        elif live is not None:  # the log's messages without the file
-            log = RunMessages(log_geometry(model.vehicle, physics.model.ptr))
-        with log if log is not None else contextlib.nullcontext():
+            geometry = log_geometry(model.vehicle, physics.model.ptr)
+        with contextlib.ExitStack() as owned:
+            if log_path is not None:  # the stack owns the log from its file's creation on
+                log = enter_held(owned, lambda: RunLogWriter(log_path, geometry=geometry, metadata=metadata,
+                                                             overwrite=overwrite))
+            elif live is not None:  # the log's messages without the file
+                log = owned.enter_context(RunMessages(log_geometry(model.vehicle, physics.model.ptr)))
             saturated = False
             controller.reset()
             timestep = env.reset()
@@ -446,7 +447,8 @@ def write_episode_log(episode: Episode, path: str | Path, *, model=None, overwri
     metadata = _run_metadata(config, config.controller.realisable(), episode.control_rate_hz,
                              episode.physics_timestep_s, model)
     geometry = log_geometry(model.vehicle, mujoco.MjModel.from_xml_string(model.xml))
-    with RunLogWriter(path, geometry=geometry, metadata=metadata, overwrite=overwrite) as log:
+    with contextlib.ExitStack() as owned:
+        log = enter_held(owned, lambda: RunLogWriter(path, geometry=geometry, metadata=metadata, overwrite=overwrite))
         for k, i in enumerate(range(0, s["t"].size, n)):
             theta, ref = float(s["theta"][i]), task.reference(float(s["t"][i]))
             log.log_step(k * period, theta, ref, float(s["q"][i]), float(s["delta_cmd"][i]), float(s["delta"][i]),
