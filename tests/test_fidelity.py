@@ -130,3 +130,18 @@ def test_the_readme_paragraph_on_what_fidelity_shows_is_what_it_computes():
     # "the servo ..., not the sampling, cause nearly all of it"
     for r in real.values():
         assert abs(r.effects["servo"]["overshoot_pct"]) >= abs(r.effects["sampling"]["overshoot_pct"])
+
+
+def test_a_run_too_short_for_the_linear_response_is_said_to_be(capsys):
+    # I-PD's slow pair settles in 7.1 s; 8 s of physics still carry its tail (e_ss beyond 0.002), so
+    # the ideal check fails for a reason that is the duration's, not the hull's, and says so.
+    from auvmj.cli import main
+
+    assert main(["fidelity", "--controller", "i_pd", "--controller", "pd_i", "--mode", "ideal",
+                 "--duration", "8", "--no-logs"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[0].startswith("auvmj fidelity: warning: --duration 8 s is too short for i_pd: the linear response is "
+                             "still settling at its end"), err
+    assert err[-1] == "auvmj fidelity: ideal mode out of tolerance for i_pd"
+    assert main(["fidelity", "--controller", "i_pd", "--mode", "ideal", "--duration", "15", "--no-logs"]) == 0
+    assert "warning" not in capsys.readouterr().err

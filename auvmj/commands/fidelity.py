@@ -62,6 +62,16 @@ def run(args: argparse.Namespace) -> int:
         log_dir=None if args.no_logs else args.log_dir, progress=progress_printer(NAME, quiet=args.json),
         names={"duration_s": "--duration", "allow_unstable": "auvmj run --allow-unstable"}, **engine_options(args),
     )
+    short = _not_settled_within(ids, args.duration)  # after the run's own checks of every input
+    if short:
+        import warnings
+
+        from auvmj.errors import AuvmjWarning
+
+        warnings.warn(AuvmjWarning(
+            f"--duration {args.duration:g} s is too short for {', '.join(short)}: the linear response is still "
+            "settling at its end (not within the e_ss tolerance of its final value, or settling in its last 10 %), "
+            "so figures measured over the run cannot match the linear ones"))
     if args.plot is not None:
         from auvmj.fidelity import plot_fidelity
 
@@ -75,3 +85,24 @@ def run(args: argparse.Namespace) -> int:
         print(f"auvmj fidelity: ideal mode out of tolerance for {', '.join(failed)}", file=sys.stderr)
         return 1
     return 0
+
+
+def _not_settled_within(controllers, duration_s: float) -> list[str]:
+    """The controllers whose linear unit step on the paper's plant has not settled by ``duration_s``:
+    its error from the final value is above the steady-state-error tolerance there, or it enters the
+    2 % band only in the last 10 % of the run (where a logged response does not count as settled)."""
+    from auvmj.fidelity import TOLERANCES
+    from auvmj.linear.closed_loop import close_loop
+    from auvmj.linear.metrics import HOLD_FRACTION
+    from auvmj.linear.response import tf_step
+    from auvmj.plant import PAPER_PLANT
+
+    out = []
+    for c in controllers:
+        loop = close_loop(PAPER_PLANT, c)
+        final = loop.theta_num[-1] / loop.den[-1]
+        tail = abs(tf_step(loop.theta_num, loop.den, duration_s, 2)[-1] - final)
+        ts = loop.metrics().settling_time_s
+        if tail > TOLERANCES["steady_state_error"] or (ts is not None and ts > (1.0 - HOLD_FRACTION) * duration_s):
+            out.append(c.id)
+    return out
