@@ -181,3 +181,16 @@ def test_a_run_without_a_tracking_window_says_so(capsys):
     assert "RMS tracking error" not in out
     assert out.rstrip().splitlines()[-1] == ("  (no tracking and actuator figures: the transient, 3 s, lasts the "
                                              "whole 3 s run; --transient sets it)")
+
+
+def test_a_hull_that_loops_is_warned_about(tmp_path, capsys):
+    # 200 N m against at most m g BG = 9.3 N m of restoring moment: the hull spins, and its "step
+    # metrics" are of a spinning hull; the run says so before the report.
+    from auvmj.cli import main
+
+    (tmp_path / "spin.toml").write_text("[disturbance]\nconstant_Nm = 200.0\n")
+    assert main(["run", "--controller", "pd", "--scenario", str(tmp_path / "spin.toml"), "--duration", "3"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("auvmj run: warning: the hull turned over: its pitch reached "), err
+    assert main(["run", "--controller", "pd", "--duration", "3"]) == 0  # a plain step: no such warning
+    assert "turned over" not in capsys.readouterr().err

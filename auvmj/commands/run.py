@@ -223,6 +223,25 @@ def controller_refs(given: list[str]) -> list[str]:
     return refs
 
 
+def _warn_if_turned_over(episode) -> None:
+    """A hull that pitched past +-180 deg looped (a disturbance or command beyond what the restoring
+    moment holds): its figures are of a spinning hull, which the report should not let pass as a step."""
+    import numpy as np
+
+    theta = episode.signals.get("theta")
+    if theta is None or not len(theta):
+        return
+    peak = float(np.max(np.abs(theta)))
+    if peak > math.pi:
+        import warnings
+
+        from auvmj.errors import AuvmjWarning
+
+        warnings.warn(AuvmjWarning(
+            f"the hull turned over: its pitch reached {math.degrees(peak):.4g} deg ({peak / (2 * math.pi):.3g} turns); "
+            "the figures below are of a looping hull, not of a response to the reference"))
+
+
 def episode_of(scenario, args: argparse.Namespace):
     """The scenario's EpisodeConfig and model, checked as every run is (flags named in the messages)."""
     from auvmj.sim.episode import check_episode
@@ -266,6 +285,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         episode = run_episode(config, model=model, log_path=args.log, overwrite=args.overwrite,
                               progress=progress_printer(NAME, quiet=args.json))
+    _warn_if_turned_over(episode)
     m = episode.metrics
     if args.json:
         print_json({
