@@ -60,17 +60,21 @@ def _name_max(directory: Path) -> int:
 
 def _probe(directory: Path, flag: str, path: Path) -> None:
     """Create and remove a file in ``directory``: the one test that catches every reason (read-only
-    file systems, permissions, /proc and /sys) without guessing."""
-    try:
-        fd, probe = tempfile.mkstemp(dir=directory, prefix=".auvmj-probe-", suffix=".tmp")
-    except OSError as exc:
-        reason = cause(exc)
-        if exc.errno == errno.ENOENT:  # the directory exists: its file system takes no new files
-            reason = "the file system there does not accept new files"
-        raise InputError(f"{flag} {str(path)!r}: cannot create files in {str(directory)!r}: {reason}") from None
-    os.close(fd)
-    with contextlib.suppress(OSError):
-        os.unlink(probe)
+    file systems, permissions, /proc and /sys) without guessing. Signals wait until the file is gone
+    (a Ctrl-C between its creation and its removal left it behind)."""
+    from auvmj.interrupts import deferred
+
+    with deferred():
+        try:
+            fd, probe = tempfile.mkstemp(dir=directory, prefix=".auvmj-probe-", suffix=".tmp")
+        except OSError as exc:
+            reason = cause(exc)
+            if exc.errno == errno.ENOENT:  # the directory exists: its file system takes no new files
+                reason = "the file system there does not accept new files"
+            raise InputError(f"{flag} {str(path)!r}: cannot create files in {str(directory)!r}: {reason}") from None
+        os.close(fd)
+        with contextlib.suppress(OSError):
+            os.unlink(probe)
 
 
 def _check_directory(directory: Path, flag: str, path: Path, *, create: bool) -> None:

@@ -184,3 +184,24 @@ def test_a_signal_just_after_the_log_file_is_created_leaves_no_file(tmp_path, mo
     assert cli.main(argv[where]) == 143
     assert "interrupted" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_signal_while_an_output_directory_is_probed_leaves_no_probe_file(tmp_path, monkeypatch, capsys):
+    """Every output directory is probed by creating and removing a file in it; SIGTERM delivered the
+    moment that file exists (the real signal and handlers, the moment chosen) must not leave it."""
+    import signal
+    import tempfile
+
+    real_mkstemp = tempfile.mkstemp
+
+    def mkstemp_then_signal(*args, **kwargs):
+        made = real_mkstemp(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGTERM)
+        return made
+
+    monkeypatch.setattr(tempfile, "mkstemp", mkstemp_then_signal)
+    logs = tmp_path / "logs"
+    assert cli.main(["fidelity", "--controller", "pd", "--mode", "ideal", "--duration", "0.5",
+                     "--log-dir", str(logs)]) == 143
+    assert "interrupted" in capsys.readouterr().err
+    assert [p.name for p in tmp_path.rglob("*") if p.is_file()] == []
