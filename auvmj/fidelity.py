@@ -273,7 +273,17 @@ def _predictor(model, amplitude_rad: float, duration_s: float):
 
 
 def _fmt(value: float | None, spec: str, missing: str = "n/a") -> str:
-    return missing if value is None else format(value, spec)
+    """``value`` in ``spec``; a value that rounds to zero prints as zero, never as "-0.00000"."""
+    if value is None:
+        return missing
+    text = format(value, spec)
+    mantissa = text.lower().split("e")[0].strip()
+    if mantissa.startswith("-") and not any(ch in "123456789" for ch in mantissa):
+        text = format(0.0, spec)
+    return text
+
+
+cell = _fmt  # for the other reports' tables
 
 
 # The report's columns: (header, width). Every cell is right-aligned in its width and cells are

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from auvmj.defaults import DEFAULT_AMPLITUDES_DEG
 from auvmj.errors import InputError
-from auvmj.fidelity import COMPARED, metric_deltas
+from auvmj.fidelity import COMPARED, cell, metric_deltas
 from auvmj.linear.closed_loop import close_loop
 from auvmj.linear.metrics import StepMetrics
 from auvmj.sim.engines import DEFAULT_ENGINE, check_engine, run_episodes
@@ -154,6 +154,6 @@ def format_sweep(rows: list[SweepRow], controller: Controller, mode: str, larges
         lines.append(
             f"{math.degrees(r.amplitude_rad):8.3g}  {('yes' if r.holdable else 'NO'):>8} "
             f"{('yes' if r.saturated else 'no'):>9}  {os_:>8} {dos:>8}  {ts:>9} {dts:>8}  "
-            f"{p.steady_state_error:8.4f}  {math.degrees(p.peak_deflection):12.2f}"
+            f"{cell(p.steady_state_error, '8.4f')}  {math.degrees(p.peak_deflection):12.2f}"
         )
     return "\n".join(lines)
