@@ -87,36 +87,48 @@ def add_tf_arguments(parser: argparse.ArgumentParser) -> None:
                         help="--controller tf: denominator of C(s), highest power of s first")
 
 
-def tf_polynomials(args: argparse.Namespace) -> dict[str, list[float]]:
-    """``--tf-num``/``--tf-den`` as numbers (those given), each value checked."""
+def tf_polynomials(args: argparse.Namespace, refs: list[str] | None = None,
+                   flag: str = "--controller") -> dict[str, list[float]]:
+    """``--tf-num``/``--tf-den`` as numbers (those given), each value checked; with ``refs``, refused
+    unless ``tf`` is one of the controllers they are for."""
     out = {}
-    for name, flag in (("num", "--tf-num"), ("den", "--tf-den")):
+    for name, option in (("num", "--tf-num"), ("den", "--tf-den")):
         values = getattr(args, f"tf_{name}", None)
         if values is not None:
-            out[name] = [require_finite(flag, v) for v in values]
+            out[name] = [require_finite(option, v) for v in values]
+    if out and refs is not None:
+        from controllers.resolve import TF_ID
+
+        if TF_ID not in refs:
+            raise InputError(f"--tf-num and --tf-den are for {flag} tf, which is not given")
     return out
 
 
 def controllers_from_arguments(refs: list[str], args: argparse.Namespace, *, flag: str = "--controller",
                                linear: bool = False, command: str = "") -> list:
-    """The controllers ``refs`` name (controllers.resolve), with ``--set`` and, for ``tf``,
-    ``--tf-num/--tf-den`` applied; with ``linear``, a Python law is refused (``command`` compares
-    against or searches a linear law)."""
+    """The controllers ``refs`` name (controllers.resolve), with ``--set`` (a set for none of them is
+    refused) and, for ``tf``, ``--tf-num/--tf-den`` applied; with ``linear``, a Python law is refused
+    (``command`` compares against or searches a linear law)."""
     from controllers import resolve
 
-    polynomials = tf_polynomials(args)
-    if polynomials and resolve.TF_ID not in refs:
-        raise InputError(f"--tf-num and --tf-den are for {flag} tf, which is not given")
-    sets = parse_sets(getattr(args, "set", []) or [])
+    polynomials = tf_polynomials(args, refs, flag)
+
+    def named(exc: InputError) -> InputError:
+        text = str(exc)
+        return InputError(text if text.startswith("controller ") else f"{flag} {ref}: {text}")
+
+    for ref in refs:  # each one resolves, before the sets are matched to them
+        try:
+            resolve.controller_class(ref)
+        except InputError as exc:
+            raise named(exc) from None
+    sets = sets_by_controller(parse_sets(getattr(args, "set", []) or []), refs)
     out = []
     for ref in refs:
         try:
-            cls = resolve.controller_class(ref)
-            params = {**sets.get(ref, {}), **sets.get(cls.id, {}), **(polynomials if ref == resolve.TF_ID else {})}
-            controller = resolve.make(ref, params)
+            controller = resolve.make(ref, {**sets.get(ref, {}), **(polynomials if ref == resolve.TF_ID else {})})
         except InputError as exc:
-            text = str(exc)
-            raise InputError(text if text.startswith("controller ") else f"{flag} {ref}: {text}") from None
+            raise named(exc) from None
         if linear and not controller.linear:
             raise InputError(f"{flag} {ref}: {controller.id} is a Python law (no linear law); auvmj {command} "
                              "compares against a linear law: use auvmj run or a campaign for it")
@@ -131,14 +143,14 @@ def sets_by_controller(sets: dict[str, dict[str, float]], refs: list[str]) -> di
 
     out: dict[str, dict[str, float]] = {}
     ids = {resolve.controller_class(ref).id: ref for ref in refs}
+    canonical = {resolve.canonical(ref): ref for ref in refs}  # a file named as given or by its absolute path
     for cid, params in sets.items():
         ref = ids.get(cid)
         if ref is None:
             try:
-                canon = resolve.canonical(cid)
+                ref = canonical.get(resolve.canonical(cid))
             except InputError:
-                canon = None
-            ref = canon if canon in refs else None
+                ref = None
         if ref is None:
             raise InputError(f"--set names {cid!r}, which is not one of the controllers run ({', '.join(ids)})")
         out.setdefault(ref, {}).update(params)

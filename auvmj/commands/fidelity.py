@@ -13,10 +13,8 @@ from auvmj.commands._common import (
     add_tf_arguments,
     controllers_from_arguments,
     engine_options,
-    parse_sets,
     print_json,
     progress_printer,
-    sets_by_controller,
     step_from_degrees,
 )
 
@@ -49,7 +47,6 @@ def run(args: argparse.Namespace) -> int:
     amplitude = step_from_degrees("--amplitude-deg", args.amplitude_deg)
     refs = list(dict.fromkeys(args.controller or CONTROLLER_IDS))
     ids = controllers_from_arguments(refs, args, linear=True, command=NAME)
-    sets_by_controller(parse_sets(args.set), refs)  # a --set for a controller not compared is refused
     modes = ("ideal", "realistic") if args.mode == "both" else (args.mode,)
     from auvmj.outputs import check_output_dir, check_output_file
 

@@ -12,9 +12,7 @@ from auvmj.commands._common import (
     add_set_argument,
     add_tf_arguments,
     controllers_from_arguments,
-    parse_sets,
     print_json,
-    sets_by_controller,
 )
 from auvmj.errors import InputError
 
@@ -45,7 +43,6 @@ def run(args: argparse.Namespace) -> int:
 
     refs = args.controller or list(CONTROLLER_IDS)
     ids = controllers_from_arguments(refs, args, linear=True, command=NAME)
-    sets_by_controller(parse_sets(args.set), refs)  # a --set for a controller not measured is refused
     if not (math.isfinite(args.injection) and 0.0 < args.injection < 0.1):
         raise InputError(f"--injection must be a small positive angle in rad (0 < A < 0.1), got {args.injection}")
     if args.threads is not None and args.threads < 1:

@@ -376,9 +376,7 @@ def run_all(args: argparse.Namespace, refs: list[str]) -> int:
 
     if args.log is not None:
         raise InputError("--log writes one run's log: give one --controller ID with it, not several or all")
-    polynomials = tf_polynomials(args)
-    if polynomials and resolve.TF_ID not in refs:
-        raise InputError("--tf-num and --tf-den are for --controller tf, which is not given")
+    polynomials = tf_polynomials(args, refs)
     sets = sets_by_controller(parse_sets(args.set), refs)
     scenarios = [scenario_from_arguments(args, ref, {ref: sets[ref]} if ref in sets else None,
                                          polynomials if ref == resolve.TF_ID else {}) for ref in refs]

@@ -13,10 +13,8 @@ from auvmj.commands._common import (
     add_tf_arguments,
     controllers_from_arguments,
     engine_options,
-    parse_sets,
     print_json,
     progress_printer,
-    sets_by_controller,
     step_from_degrees,
 )
 
@@ -47,7 +45,6 @@ def run(args: argparse.Namespace) -> int:
     from auvmj.calibration import build_model, max_holdable_pitch_rad
     from auvmj.sweep import amplitude_sweep, format_sweep
     controller, = controllers_from_arguments([args.controller], args, linear=True, command=NAME)
-    sets_by_controller(parse_sets(args.set), [args.controller])  # a --set for another controller is refused
     amplitudes = [step_from_degrees("--amplitudes-deg", a) for a in args.amplitudes_deg]
     if args.plot is not None:  # checked before the first simulation
         from auvmj.outputs import check_output_file
