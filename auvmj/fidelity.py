@@ -190,7 +190,10 @@ def run_fidelity(
     check_engine(engine)
     modes = tuple(dict.fromkeys(modes))
     built = [make(c) if isinstance(c, str) else c for c in controller_ids]
-    controllers: list[Controller] = list({c.id: c for c in reversed(built)}.values())[::-1]  # first of each id
+    first: dict[str, Controller] = {}
+    for c in built:
+        first.setdefault(c.id, c)  # a repeated id runs once, as first given
+    controllers: list[Controller] = list(first.values())
     needed = set(modes) | ({"ideal", "realistic"} if attribute and "realistic" in modes else set())
     models = {mode: build_model(mode=mode) for mode in sorted(needed)}
     # One list of runs: the reported one per (mode, controller), then what the attribution needs.
@@ -272,7 +275,7 @@ def _predictor(model, amplitude_rad: float, duration_s: float):
     return predict
 
 
-def _fmt(value: float | None, spec: str, missing: str = "n/a") -> str:
+def cell(value: float | None, spec: str, missing: str = "n/a") -> str:
     """``value`` in ``spec``; a value that rounds to zero prints as zero, never as "-0.00000"."""
     if value is None:
         return missing
@@ -281,9 +284,6 @@ def _fmt(value: float | None, spec: str, missing: str = "n/a") -> str:
     if mantissa.startswith("-") and not any(ch in "123456789" for ch in mantissa):
         text = format(0.0, spec)
     return text
-
-
-cell = _fmt  # for the other reports' tables
 
 
 # The report's columns: (header, width). Every cell is right-aligned in its width and cells are
@@ -307,11 +307,11 @@ def format_report(rows: list[FidelityRow], amplitude_rad: float) -> str:
         dts = None if d["settling_time_s"] is None else 100.0 * d["settling_time_s"] / lin.settling_time_s
         result = {True: "ok", False: "OUT OF TOLERANCE", None: "reported"}[r.within_tolerance]
         cells = (
-            _fmt(lin.overshoot_pct, ".3f"), _fmt(phy.overshoot_pct, ".3f"), _fmt(d["overshoot_pct"], "+.3f"),
-            _fmt(lin.settling_time_s, ".4f", "unsettled"), _fmt(phy.settling_time_s, ".4f", "unsettled"),
-            _fmt(dts, "+.2f"),
-            _fmt(lin.steady_state_error, ".5f"), _fmt(phy.steady_state_error, ".5f"),
-            _fmt(d["steady_state_error"], "+.5f"),
+            cell(lin.overshoot_pct, ".3f"), cell(phy.overshoot_pct, ".3f"), cell(d["overshoot_pct"], "+.3f"),
+            cell(lin.settling_time_s, ".4f", "unsettled"), cell(phy.settling_time_s, ".4f", "unsettled"),
+            cell(dts, "+.2f"),
+            cell(lin.steady_state_error, ".5f"), cell(phy.steady_state_error, ".5f"),
+            cell(d["steady_state_error"], "+.5f"),
         )
         lines.append(f"{r.mode:<10}{r.id:<7}" + " ".join(f"{c:>{w}}" for c, (_, w) in zip(cells, _COLUMNS))
                      + f"  {result}")
@@ -329,10 +329,10 @@ def format_report(rows: list[FidelityRow], amplitude_rad: float) -> str:
                   "controller, deflection clamp; no rate limit):"]
         for r in predicted:
             p, f = r.predicted, r.physical
-            lines.append(f"  {r.id:<6} overshoot predicted {_fmt(p.overshoot_pct, '.3f')} %, physical "
-                         f"{_fmt(f.overshoot_pct, '.3f')} %; settling time predicted "
-                         f"{_fmt(p.settling_time_s, '.4f', 'unsettled')} s, physical "
-                         f"{_fmt(f.settling_time_s, '.4f', 'unsettled')} s")
+            lines.append(f"  {r.id:<6} overshoot predicted {cell(p.overshoot_pct, '.3f')} %, physical "
+                         f"{cell(f.overshoot_pct, '.3f')} %; settling time predicted "
+                         f"{cell(p.settling_time_s, '.4f', 'unsettled')} s, physical "
+                         f"{cell(f.settling_time_s, '.4f', 'unsettled')} s")
     sized = [r for r in rows if r.effects]
     if sized:
         lines += ["", "Each effect on its own (overshoot pp, settling time s):"]
@@ -340,7 +340,7 @@ def format_report(rows: list[FidelityRow], amplitude_rad: float) -> str:
             parts = []
             for effect in EFFECTS + tuple(p for p in SERVO_PARTS if p in r.effects):
                 e = r.effects[effect]
-                parts.append(f"{effect} {_fmt(e['overshoot_pct'], '+.3f')} pp, {_fmt(e['settling_time_s'], '+.3f')} s")
+                parts.append(f"{effect} {cell(e['overshoot_pct'], '+.3f')} pp, {cell(e['settling_time_s'], '+.3f')} s")
             lines.append(f"  {r.id:<6} " + "; ".join(parts))
     logs = [r.log_path for r in rows if r.log_path is not None]
     if logs:

@@ -129,16 +129,11 @@ def plot_sweep(rows: list[SweepRow], controller: Controller, path: str | Path, *
     return save_png(fig, path, dpi=110)
 
 
-def _num(value: float | None, spec: str, unit: str = "") -> str:
-    """A figure, or 'n/a' where the metrics have none (no overshoot of a response that does not follow)."""
-    return "n/a" if value is None else f"{value:{spec}}{unit}"
-
-
 def format_sweep(rows: list[SweepRow], controller: Controller, mode: str, largest_rad: float) -> str:
     lin = rows[0].linear
     lines = [
         f"{controller.describe()}, {mode} mode; largest holdable pitch {math.degrees(largest_rad):.3g} deg",
-        f"linear model (any amplitude): overshoot {_num(lin.overshoot_pct, '.3f', ' %')}, settling "
+        f"linear model (any amplitude): overshoot {cell(lin.overshoot_pct, '.3f')}{'' if lin.overshoot_pct is None else ' %'}, settling "
         f"{lin.describe_settling()}, "
         f"e_ss {lin.steady_state_error:.5f}",
         "",
@@ -149,8 +144,8 @@ def format_sweep(rows: list[SweepRow], controller: Controller, mode: str, larges
         p, d = r.physical, r.delta
         ts = "unsettled" if p.settling_time_s is None else f"{p.settling_time_s:9.4f}"
         dts = "n/a" if d["settling_time_s"] is None else f"{100 * d['settling_time_s'] / r.linear.settling_time_s:+8.2f}"
-        os_ = _num(p.overshoot_pct, "8.3f")
-        dos = _num(d["overshoot_pct"], "+8.3f")
+        os_ = cell(p.overshoot_pct, "8.3f")
+        dos = cell(d["overshoot_pct"], "+8.3f")
         lines.append(
             f"{math.degrees(r.amplitude_rad):8.3g}  {('yes' if r.holdable else 'NO'):>8} "
             f"{('yes' if r.saturated else 'no'):>9}  {os_:>8} {dos:>8}  {ts:>9} {dts:>8}  "
