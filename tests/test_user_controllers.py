@@ -353,3 +353,17 @@ def test_flags_for_one_run_refuse_several(files, extra, expected, capsys, monkey
     monkeypatch.chdir(files)
     assert cli.main(["run", "--controller", "all", *extra, "--duration", "1"]) == 2
     assert expected in one_error_line(capsys.readouterr().err, "run")
+
+
+def test_a_set_names_a_file_controller_by_its_id_or_its_path_as_given_or_absolute(monkeypatch):
+    from pathlib import Path
+
+    from auvmj.commands._common import sets_by_controller
+
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])  # the path as a user types it in the repository
+    ref = "examples/controllers.py:LeadLagI"
+    absolute = f"{Path(ref.split(':')[0]).resolve()}:LeadLagI"
+    for key in ("LeadLagI", ref, absolute):
+        assert sets_by_controller({key: {"K": -12.0}}, [ref]) == {ref: {"K": -12.0}}
+    with pytest.raises(InputError, match="--set names 'pd'"):
+        sets_by_controller({"pd": {"K_pc": 1.0}}, [ref])
