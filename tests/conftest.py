@@ -11,6 +11,14 @@ from pathlib import Path
 
 import pytest
 
+# Before anything loads numpy's or SciPy's OpenBLAS (it reads the variable once, when loaded): one BLAS
+# thread per process. The suite runs in two xdist workers on two cores already, and its matrices are
+# tiny (a 5x5 expm per tuner evaluation), so BLAS threads only spin: measured on the 2-core machine
+# under load, expm of a 5x5 matrix cost 5.6 ms of CPU with OpenBLAS's default threads and 0.064 ms with
+# one, and tests/linear/test_tuning.py 22.5 s of CPU against 10.7 s. The CLI's subprocesses, the
+# campaign's worker processes and Ray's workers inherit it. A value already set is kept.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 # First, before anything imports mujoco: auvmj.gym gives MuJoCo's renderer a headless OpenGL backend
 # (MUJOCO_GL is read once, at mujoco's import); tests/test_gym.py renders frames in this process.
 import auvmj.gym  # noqa: F401, I001
