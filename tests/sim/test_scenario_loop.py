@@ -81,8 +81,13 @@ def test_constant_moment_integral_controllers_return_to_zero_and_pd_settles_at_t
     j = _pitch_inertia(build_model(S.DEFAULT_SCENARIO))
     p = PAPER_PLANT
     open_loop = moment / (j * p.a0)
+    # Long enough for each loop's slowest mode to have died out in the last second: I-PD's slow pair
+    # needs 25 s (at 15 s its mean is still 2.4 times the bound below); the others are within it by a
+    # factor of 25 (I-2nd) to 10^4 at 12 s.
+    durations = {"i_pd": 25.0}
     for cid in CONTROLLER_IDS:
-        s = _scenario("duration_s = 25.0\n" + ZERO_REFERENCE + f"[disturbance]\nconstant_Nm = {moment}\n", cid)
+        s = _scenario(f"duration_s = {durations.get(cid, 12.0)}\n" + ZERO_REFERENCE +
+                      f"[disturbance]\nconstant_Nm = {moment}\n", cid)
         episode = run_episode(episode_config(s))
         final = float(np.mean(episode.signals["theta"][-1000:]))
         if make(cid).integral:
