@@ -3,7 +3,9 @@ report is written stops with one line naming the file, and leaves no half-writte
 
 from __future__ import annotations
 
-from conftest import one_error_line, run_cli
+from conftest import one_error_line
+
+from auvmj.cli import main
 
 TINY = """
 [campaign]
@@ -22,12 +24,13 @@ overshoot_pct = { max = 5.0 }
 PNG_END = b"IEND\xaeB`\x82"
 
 
-def test_a_full_disk_during_the_report_leaves_only_whole_files(tmp_path, full_disk):
-    # 64 KiB hold the rows, the summary and the first figure, not the second.
+def test_a_full_disk_during_the_report_leaves_only_whole_files(tmp_path, full_disk, monkeypatch, capsys):
+    # 64 KiB hold the rows, the summary and the first figure, not the second. In this process (what
+    # is written is the question, not the process; tests/test_cli.py has the exit status of a real one).
     (tmp_path / "tiny.toml").write_text(TINY)
-    done = run_cli("campaign", "tiny.toml", "--out", "small/c", "--workers", "1", cwd=tmp_path)
-    assert done.returncode == 2, done.stderr
-    line = one_error_line(done.stderr, "campaign")
+    monkeypatch.chdir(tmp_path)
+    assert main(["campaign", "tiny.toml", "--out", "small/c", "--workers", "1"]) == 2
+    line = one_error_line(capsys.readouterr().err, "campaign")
     assert "No space left on device" in line and "small/c/" in line, line
     out = full_disk / "c"
     assert (out / "summary.json").is_file()
