@@ -66,7 +66,10 @@ SUBPROTOCOL = "foxglove.sdk.v1"
 FRAME_S = 1 / 60  # the stream goes out in frames of about this much wall time
 SCENE_EVERY_S = 1.0  # during the run the scene goes out again after this much wall time
 BACKLOG_MESSAGES = 1 << 16  # per client: 2 messages per control step, 32768 steps
-SUBSCRIPTIONS_SETTLE_S = 0.5  # wall time after a client's last subscription before the run starts without all three
+# wall time (s) after a client's last subscription before the run starts without all three channels:
+# Lichtblick 1.28.1 in headless Chromium on a loaded 2-core machine subscribed the 3D panel's /tf and
+# /auv/scene 4.5 s after the plots' /auv/state (at 0.5 s here, /tf lost its first 3.77 s: 1,624 of 2,001)
+SUBSCRIPTIONS_SETTLE_S = 5.0
 TOPICS = (TOPIC_TF, TOPIC_SCENE, TOPIC_STATE)
 _POLL_S = 0.1  # how often a wait looks up from its condition (Ctrl-C is handled between looks)
 _SDK_LOG = "foxglove"  # the SDK's loggers: foxglove.websocket.server, foxglove.websocket.connected_client.poller, ...
@@ -166,7 +169,8 @@ class LiveView:
     """
 
     def __init__(self, *, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, realtime: float = 1.0,
-                 wait_for_client: bool | float = False, flags: dict[str, str] | None = None) -> None:
+                 wait_for_client: bool | float = False, flags: dict[str, str] | None = None,
+                 settle_s: float = SUBSCRIPTIONS_SETTLE_S) -> None:
         import foxglove
 
         flags = {"host": "--host", "port": "--port", "realtime": "--realtime", "wait": "--wait-for-client",
@@ -179,6 +183,7 @@ class LiveView:
         self.wait_for_client = wait_for_client is not False and wait_for_client is not None
         self.wait_limit_s = None if isinstance(wait_for_client, bool) else check_wait(wait_for_client, flags["wait"])
         self._wait_flag = flags["wait"]
+        self._settle_s = float(settle_s)  # s, see SUBSCRIPTIONS_SETTLE_S
         self._changed = threading.Condition()
         self._subscriptions: dict[int, set[str]] = {}  # client id -> the topics it is subscribed to
         self._last_subscribed = 0.0  # time.monotonic() of the latest subscription
@@ -237,7 +242,7 @@ class LiveView:
             return False
         if any(set(TOPICS) <= topics for topics in self._subscriptions.values()):
             return True
-        return time.monotonic() - self._last_subscribed >= SUBSCRIPTIONS_SETTLE_S
+        return time.monotonic() - self._last_subscribed >= self._settle_s
 
     def wait_for_subscriber(self) -> None:
         """Block until a client's subscriptions are complete (see the module docstring; Ctrl-C stops

@@ -69,10 +69,13 @@ async def connect(url: str, *, with_info: bool = False):
 
 
 async def subscribe(ws, channels, topics) -> dict[int, str]:
-    """Subscribe to ``topics``; {subscription id: topic}."""
+    """Subscribe to ``topics``, and to the other channels too, as a viewer's whole layout does, so that
+    a waiting run starts at once (not SUBSCRIPTIONS_SETTLE_S after); {subscription id: topic} of
+    ``topics`` only (:func:`receive` skips the others' messages)."""
     subs = {i: topic for i, topic in enumerate(topics, start=1)}
+    rest = {100 + i: topic for i, topic in enumerate(sorted(set(channels) - set(topics)))}
     await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-        {"id": i, "channelId": channels[topic]["id"]} for i, topic in subs.items()]}))
+        {"id": i, "channelId": channels[topic]["id"]} for i, topic in {**subs, **rest}.items()]}))
     return subs
 
 
@@ -85,7 +88,8 @@ async def receive(ws, subs, until, clock: list[int] | None = None) -> dict[str, 
         frame = await asyncio.wait_for(ws.recv(), 120)
         if isinstance(frame, bytes) and frame[0] == 1:
             sub, log_time = struct.unpack_from("<IQ", frame, 1)
-            got[subs[sub]].append((log_time, frame[13:]))
+            if sub in subs:
+                got[subs[sub]].append((log_time, frame[13:]))
         elif isinstance(frame, bytes) and frame[0] == 2 and clock is not None:
             clock.append(struct.unpack_from("<Q", frame, 1)[0])
     return got
@@ -209,7 +213,8 @@ def test_the_scene_comes_again_once_the_clock_has_started(tmp_path):
             frame = await asyncio.wait_for(ws.recv(), 120)
             if isinstance(frame, bytes) and frame[0] == 1:
                 sub, log_time = struct.unpack_from("<IQ", frame, 1)
-                order.append((subs[sub], log_time, frame[13:]))
+                if sub in subs:
+                    order.append((subs[sub], log_time, frame[13:]))
             elif isinstance(frame, bytes) and frame[0] == 2:
                 order.append(("time", struct.unpack_from("<Q", frame, 1)[0], b""))
         await ws.close()
@@ -347,16 +352,19 @@ def test_a_viewer_that_subscribes_channel_by_channel_gets_every_message_from_t_0
     """A viewer subscribes each channel as its panel opens, a message each (Foxglove: the plot's
     /auv/state, then the 3D panel's /tf): --wait-for-client waits for the subscriptions, not for the
     first, so every message of each channel subscribed when the run starts arrives, from the log's
-    t = 0 (was 1,863 of 2,001 /tf, the plots starting at 0.99 s and the 1 s step drawn at 0.01 s)."""
+    t = 0 (was 1,863 of 2,001 /tf, the plots starting at 0.99 s and the 1 s step drawn at 0.01 s; then,
+    waiting 0.5 s for the next panel, Lichtblick's 3D panel 4.5 s after its plots lost /tf's first 3.77 s).
+    Here the 3D panel comes 1 s after the plot: more than the 0.5 s that was waited, less than now."""
     async def session(url, p, stderr):
         ws, channels = await connect(url)
         def one(sub_id: int, topic: str) -> str:
             return json.dumps({"op": "subscribe", "subscriptions": [{"id": sub_id, "channelId": channels[topic]["id"]}]})
 
         await ws.send(one(1, "/auv/state"))
-        await asyncio.sleep(0.6 * SUBSCRIPTIONS_SETTLE_S)  # the next panel, within the settling time
+        await asyncio.sleep(1.0)  # the next panel (the 3D panel's two channels, one message each)
         await ws.send(one(2, "/tf"))
-        got = await receive(ws, {1: "/auv/state", 2: "/tf"},
+        await ws.send(one(3, "/auv/scene"))
+        got = await receive(ws, {1: "/auv/state", 2: "/tf", 3: "/auv/scene"},
                             lambda g: len(g["/auv/state"]) >= STEPS and len(g["/tf"]) >= STEPS)
         await ws.close()
         return got
@@ -393,3 +401,46 @@ def test_a_client_that_resets_its_connection_is_not_an_error_line(tmp_path):
     _, status, _, err = live_run(tmp_path, ("run", "--controller", "pd", "--duration", "0.5"), session)
     assert status == 0, err
     assert "ERROR" not in err and "reset" not in err.lower() and "foxglove.websocket." not in err, err
+
+
+def test_a_viewer_of_some_channels_starts_the_run_once_its_subscriptions_settle():
+    """A viewer that subscribes some of the channels (a layout of plots only) starts the run once it
+    has subscribed nothing more for the settling time, counted from its last subscription; one that
+    has all three starts it at once. The real server and a real client, in this process, with a
+    short settling time (the default is SUBSCRIPTIONS_SETTLE_S)."""
+    assert SUBSCRIPTIONS_SETTLE_S >= 4.5  # Lichtblick's 3D panel came 4.5 s after its plots on a loaded machine
+    settle = 0.4  # s
+
+    def started_after(sends) -> tuple[float, float]:
+        """(s from the first subscription to the run's start, s from the last) for ``sends``: a list of
+        (delay before it (s), topic), sent one message each, on a view that waits for a client."""
+        with LiveView(port=0, realtime=0, wait_for_client=True, settle_s=settle) as view:
+            started: list[float] = []
+            waiter = threading.Thread(target=lambda: (view.wait_for_subscriber(), started.append(time.monotonic())))
+            waiter.start()
+
+            async def client() -> list[float]:
+                ws, channels = await connect(view.url)
+                sent = []
+                for i, (delay, topic) in enumerate(sends):
+                    await asyncio.sleep(delay)
+                    sent.append(time.monotonic())
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                        {"id": i, "channelId": channels[topic]["id"]}]}))
+                await asyncio.to_thread(waiter.join, 10)
+                await ws.close()
+                return sent
+
+            sent = asyncio.run(client())
+            assert started, "the run did not start"
+            return started[0] - sent[0], started[0] - sent[-1]
+
+    # plots only: /auv/state, then nothing: the run starts the settling time after it
+    first, last = started_after([(0, "/auv/state")])
+    assert settle <= last < settle + 2.0
+    # a second panel within the settling time: the wait starts again from it
+    first, last = started_after([(0, "/auv/state"), (0.6 * settle, "/tf")])
+    assert last >= settle and first >= 1.6 * settle
+    # all three channels: at once, however long the settling time
+    first, last = started_after([(0, "/auv/state"), (0, "/tf"), (0, "/auv/scene")])
+    assert last < settle
