@@ -24,7 +24,7 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="servo model of --vehicle paper (default realistic: the servo is fitted too)")
     parser.add_argument("--fit", nargs="+", default=None, metavar="NAME",
                         help="the parameters to fit, as the model card names them (paper: BG D M_delta servo_lag"
-                             " servo_rate_limit); default: all that the data excite")
+                             " servo_rate_limit servo_latency); default: all that the data excite")
     parser.add_argument("--out", default=None, metavar="FILE.xml", help="write the calibrated vehicle file here")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     parser.add_argument("--report", default=None, metavar="DIR",
@@ -57,7 +57,12 @@ def _report_text(d: dict) -> str:
                  f" {fit['iterations']} iterations; cost {fit['cost_initial']:.4g} -> {fit['cost_final']:.4g}")
     lines.append(f"  {'parameter':<17} {'nominal':>12} {'fitted':>12}   {'95 % interval':<16} unit")
     for p in d["parameters"]:
-        if p["fitted"]:
+        if p["fitted"] and p.get("resolution"):
+            low, high = p["range_95"]
+            lines.append(f"  {p['name']:<17} {p['nominal']:>12.6g} {p['value']:>12.6g}   +- {p['interval_95']:<13.3g}"
+                         f" {p['unit']} (whole steps of {p['resolution'] * 1e3:g} ms: the best of those tried, each with"
+                         f" the rest refitted; 95 % set {low * 1e3:g}-{high * 1e3:g} ms, +- half a step)")
+        elif p["fitted"]:
             lines.append(f"  {p['name']:<17} {p['nominal']:>12.6g} {p['value']:>12.6g}   +- {p['interval_95']:<13.3g}"
                          f" {p['unit']}")
         else:

@@ -109,6 +109,7 @@ class FitParameter:
     bounds: Callable  # (spec, nominal) -> (low, high)
     servo: bool = False  # the realistic servo's (an ideal-mode file has none)
     default: bool = True  # fitted when --fit is not given
+    steps: bool = False  # moves in whole physics steps: found by an outer search around the continuous fit
 
 
 _PITCH, _HINGE, _HULL, _PLANE = "pitch", "stern_plane_hinge", "hull", "stern_plane"
@@ -203,6 +204,33 @@ def _write_rate(spec, value: float) -> None:
     spec.actuator(_ACTUATOR).dynprm[7] = value
 
 
+def _timing_steps(spec) -> int:
+    """Physics steps of actuator delay the vehicle kind's own file carries as a timing correction, not as a
+    latency (the paper vehicle's realistic file: one, :data:`auvmj.vehicle.calibration.REALISTIC_COMMAND_DELAY_STEPS`)."""
+    kind = next((k for k in VEHICLES.values() if k.model_name == spec.modelname), None)
+    return kind.timing_steps if kind is not None else 0
+
+
+def _read_latency(spec, model) -> float:
+    """The servo's latency (s): the stern-plane actuator's ``delay`` beyond the file's timing correction."""
+    dt = float(spec.option.timestep)
+    return max(int(round(float(spec.actuator(_ACTUATOR).delay) / dt)) - _timing_steps(spec), 0) * dt
+
+
+def _write_latency(spec, value: float) -> None:
+    dt = float(spec.option.timestep)
+    steps = _timing_steps(spec) + int(round(value / dt))
+    actuator = spec.actuator(_ACTUATOR)
+    actuator.delay = steps * dt
+    actuator.nsample = max(1, steps)
+
+
+MAX_LATENCY_S = 0.2  # the outer search's upper bound (s): 200 physics steps at 1 ms
+# The latency's 95 % set: the whole-step latencies whose refitted cost is within this chi-square(1)
+# quantile of the best, in units of the residual variance (a profile-likelihood interval).
+CHI2_1_95 = 3.841
+
+
 PAPER_PARAMETERS = (
     FitParameter("BG", "m", "centre of gravity below the centre of buoyancy", _read_bg, _write_bg, _bg_bounds),
     FitParameter("D", "N m s/rad", "pitch damping", _read_damping, _write_damping, _positive_bounds),
@@ -212,7 +240,13 @@ PAPER_PARAMETERS = (
                  lambda spec, nominal: (0.002, 0.5), servo=True),
     FitParameter("servo_rate_limit", "rad/s", "servo rate limit", _read_rate, _write_rate,
                  lambda spec, nominal: (0.05, 20.0), servo=True),
+    FitParameter("servo_latency", "s", "servo latency (dead time before the servo acts on a command)", _read_latency,
+                 _write_latency, lambda spec, nominal: (0.0, MAX_LATENCY_S), servo=True, steps=True,
+                 default=False),  # named with --fit only: every whole step tried is a full refit of the rest
 )
+
+
+_REALISTIC_DELAY_STEPS = 1  # auvmj.vehicle.calibration.REALISTIC_COMMAND_DELAY_STEPS (a test checks they agree)
 
 
 def _paper_xml(mode: str) -> str:
@@ -229,11 +263,13 @@ class VehicleKind:
     card: str  # its model card, for the messages and the written file
     xml: Callable[[str], str]  # mode -> the vehicle's MJCF
     parameters: tuple[FitParameter, ...]
+    timing_steps: int = 0  # actuator delay (physics steps) its realistic files carry as timing, not latency
 
 
 # Adding a vehicle (REMUS 100) is one entry: its file and the hydrodynamic terms of its model card.
 VEHICLES: dict[str, VehicleKind] = {
-    "paper": VehicleKind("auv_pitch", "models/auv_pitch/README.md", _paper_xml, PAPER_PARAMETERS),
+    "paper": VehicleKind("auv_pitch", "models/auv_pitch/README.md", _paper_xml, PAPER_PARAMETERS,
+                         timing_steps=_REALISTIC_DELAY_STEPS),
 }
 PARAMETERS: dict[str, tuple[FitParameter, ...]] = {kind.model_name: kind.parameters for kind in VEHICLES.values()}
 
@@ -363,7 +399,12 @@ def _rate_limited(t: np.ndarray, u: np.ndarray, rate: float, dt: float) -> np.nd
     return out
 
 
-def _build_sequences(vehicle: Vehicle, record: Record, windows: list[Window], name: str):
+def _build_sequences(vehicle: Vehicle, record: Record, windows: list[Window], name: str, latency_steps: int = 0,
+                     nominal: dict[str, float] | None = None):
+    """The windows as ``mujoco.sysid`` sequences. ``latency_steps``: the servo's latency beyond the file's own
+    (whole physics steps), replayed as the command shifted that many steps later (the file's actuator
+    ``delay`` does the same to the command; the fit keeps the file's history buffer, so every candidate
+    latency has the same state vector)."""
     import mujoco
 
     sid = sysid()
@@ -371,13 +412,15 @@ def _build_sequences(vehicle: Vehicle, record: Record, windows: list[Window], na
     t = record.time_s
     u = record.signals["command"]
     dist = record.signals.get("disturbance")
+    shift = latency_steps * dt
+    nominal = nominal or vehicle.nominal()
     setpoint = None
     if vehicle.mode == "realistic":
-        setpoint = _rate_limited(t, u, vehicle.nominal()["servo_rate_limit"], dt)
+        setpoint = _rate_limited(t, u, nominal["servo_rate_limit"], dt)
     plane_rate = np.gradient(record.signals["plane_angle"], t) if record.has("plane_angle") else None
     # The servo's state is not logged: estimated, it is wrong by a little that decays with its lag, so each
     # window's simulation starts LEAD_LAGS lags before the window and scores only the window's own samples.
-    lead = LEAD_LAGS * vehicle.nominal()["servo_lag"] if vehicle.mode == "realistic" else 0.0
+    lead = LEAD_LAGS * nominal["servo_lag"] if vehicle.mode == "realistic" else 0.0
     measured = [s for s in ("pitch", "pitch_rate", "plane_angle") if record.has(s)]
     sensors = {"pitch": "pitch", "pitch_rate": "pitch_rate", "plane_angle": "stern_plane_angle"}
     names = [sensors[s] for s in measured]
@@ -398,20 +441,23 @@ def _build_sequences(vehicle: Vehicle, record: Record, windows: list[Window], na
         act = None
         if model.na:
             current = delta  # the servo's output, which the hinge follows within a few steps
-            act = np.array([setpoint[k0] if setpoint is not None else current, current])[-model.na:]
+            ks = max(int(np.searchsorted(t, t[k0] - shift + 1e-6 * dt, side="right")) - 1, 0)  # what the servo sees
+            act = np.array([setpoint[ks] if setpoint is not None else current, current])[-model.na:]
         state = sid.create_initial_state(model, np.array([theta, delta]), np.array([q, delta_rate]), act)
         state[0] = t[k0]  # mjSTATE_FULLPHYSICS starts with the time: the rollout runs on the log's clock
         inside = (t > max(w.start_s, t[k0]) + 1e-9) & (t <= w.stop_s + 1e-9)
         stop = float(t[inside][-1]) if inside.any() else t[k0]
         grid = t[k0] + np.arange(int(round((stop - t[k0]) / dt)) + 2) * dt
-        held = np.column_stack([u] + ([dist] if dist is not None else [np.zeros_like(u)]))
         # held from each sample to the next (zero-order hold) onto the physics steps; a step that starts
-        # within 1e-6 of a step of the sample clock belongs to that sample (k dt rounds either side of t_k)
-        upsampled = held[np.searchsorted(t, grid + 1e-6 * dt, side="right") - 1]
+        # within 1e-6 of a step of the sample clock belongs to that sample (k dt rounds either side of t_k);
+        # the command ``shift`` later (before the log's first sample: its first value)
+        def held(x, delay):
+            return x[np.maximum(np.searchsorted(t, grid - delay + 1e-6 * dt, side="right") - 1, 0)]
+
         columns = np.zeros((grid.size, model.nu))
-        columns[:, ctrl_names.index(_ACTUATOR)] = upsampled[:, 0]
+        columns[:, ctrl_names.index(_ACTUATOR)] = held(u, shift)
         if _DISTURBANCE in ctrl_names:
-            columns[:, ctrl_names.index(_DISTURBANCE)] = upsampled[:, 1]
+            columns[:, ctrl_names.index(_DISTURBANCE)] = held(dist, 0.0) if dist is not None else 0.0
         controls.append(sid.TimeSeries.from_control_names(grid, columns, model))
         values = np.column_stack([record.signals[s][inside] for s in measured])
         sensordata.append(sid.TimeSeries.from_names(t[inside], values, model, names))
@@ -495,10 +541,16 @@ class ParameterResult:
     interval: float | None  # 95 % half-width; None when not fitted
     fitted: bool
     note: str = ""  # why it was not fitted
+    resolution: float | None = None  # a parameter that moves in whole physics steps: the step (its unit)
+    range_95: tuple[float, float] | None = None  # its 95 % set of whole steps (profile likelihood)
 
     def to_json(self) -> dict:
-        return {"name": self.name, "unit": self.unit, "what": self.what, "nominal": self.nominal,
-                "value": self.value, "interval_95": self.interval, "fitted": self.fitted, "note": self.note}
+        out = {"name": self.name, "unit": self.unit, "what": self.what, "nominal": self.nominal,
+               "value": self.value, "interval_95": self.interval, "fitted": self.fitted, "note": self.note}
+        if self.resolution is not None:
+            out["resolution"] = self.resolution
+            out["range_95"] = list(self.range_95)
+        return out
 
 
 @dataclass
@@ -606,6 +658,105 @@ def _per_signal_rms(residual_fn, x, params) -> dict[str, float]:
     return {name: _rms(v) for name, v in out.items()}
 
 
+def _ssr(residuals) -> float:
+    return float(sum(np.sum(np.square(np.ravel(r))) for r in residuals)) if isinstance(residuals, list) else \
+        float(np.sum(np.square(residuals)))
+
+
+def _size(residuals) -> int:
+    return int(sum(np.size(r) for r in residuals)) if isinstance(residuals, list) else int(np.size(residuals))
+
+
+def _correlation_factor(residuals, n_signals: int) -> float:
+    """1 + 2 sum_l rho(l) of the residuals (each window's, each signal's, averaged), the sum up to the first
+    lag where the autocorrelation is not positive: how many samples one independent sample is worth."""
+    parts = residuals if isinstance(residuals, list) else [residuals]
+    factors = []
+    for r in parts:
+        r = np.asarray(r)
+        columns = r.reshape(r.shape[0], -1) if r.ndim > 1 else r.reshape(-1, n_signals)  # flattened time-major
+        for x in columns.T:
+            x = x - x.mean()
+            var = float(np.dot(x, x))
+            if x.size < 4 or var == 0.0:
+                continue
+            total = 1.0
+            for lag in range(1, x.size // 2):
+                rho = float(np.dot(x[:-lag], x[lag:])) / var
+                if rho <= 0.0:
+                    break
+                total += 2.0 * rho
+            factors.append(total)
+    return float(np.mean(factors)) if factors else 1.0
+
+
+def _trial(k: int, start, problem, optimise, free) -> dict:
+    """The continuous fit with a latency of ``k`` steps, from ``start`` (``free`` None: nothing refitted)."""
+    seqs = problem(k)
+    if free is None:
+        return {"opt": start, "result": None, "status": "DX_TOL", "iterations": 0,
+                "residuals": seqs[2](start.as_vector(), start)[0], "problem": seqs}
+    opt, res, status, iterations, residuals = optimise(start, seqs[2], free)
+    return {"opt": opt, "result": res, "status": status, "iterations": iterations, "residuals": residuals,
+            "problem": seqs}
+
+
+def _latency_search(k0: int, k_max: int, n_free: int, n_signals: int, first: dict, fit_at: Callable) -> dict:
+    """The whole-step latency with the least cost, the continuous parameters refitted at each (warm-started
+    from the nearest latency tried): steps doubling away from ``k0`` in the direction the cost falls, then
+    a ternary search in the bracket. Its 95 % set (``low`` ... ``high``, steps) is where the profile cost
+    stays within :data:`CHI2_1_95` residual variances of the best (a profile-likelihood interval), walked
+    out step by step from the best. ``bounded``: the set ends below ``k_max`` (the data bound the latency)."""
+    tried = {k0: dict(first, ssr=_ssr(first["residuals"]))}
+
+    def get(k: int) -> dict:
+        if k not in tried:
+            near = tried[min(tried, key=lambda j: (abs(j - k), j))]
+            trial = fit_at(k, near["opt"])
+            tried[k] = dict(trial, ssr=_ssr(trial["residuals"]))
+        return tried[k]
+
+    def cost(k: int) -> float:
+        return get(k)["ssr"] if 0 <= k <= k_max else math.inf
+
+    # bracket the minimum: doubling steps downhill
+    direction = 1 if cost(k0 + 1) < cost(k0) else -1
+    if cost(k0 + direction) >= cost(k0):
+        lo, hi = k0 - 1, k0 + 1
+    else:
+        prev, here, step = k0, k0 + direction, 1
+        while True:
+            step *= 2
+            nxt = min(max(k0 + direction * step, 0), k_max)
+            if nxt == here or cost(nxt) >= cost(here):
+                lo, hi = sorted((prev, nxt))
+                break
+            prev, here = here, nxt
+    # ternary search on the integers in [lo, hi]
+    lo, hi = max(lo, 0), min(hi, k_max)
+    while hi - lo > 2:
+        m1, m2 = lo + (hi - lo) // 3, hi - (hi - lo) // 3
+        if cost(m1) <= cost(m2):
+            hi = m2
+        else:
+            lo = m1
+    best = min(range(lo, hi + 1), key=lambda k: (cost(k), k))
+    variance = cost(best) / max(_size(get(best)["residuals"]) - n_free - 1, 1)
+    # the residuals are not white (each window's start is estimated from noisy samples, and what that
+    # leaves is smooth): the variance is scaled by their correlation time, 1 + 2 sum of the autocorrelation
+    # up to its first negative lag (the effective number of samples)
+    rise = CHI2_1_95 * variance * _correlation_factor(get(best)["residuals"], n_signals)  # the rise bounding the 95 % set
+    low = best
+    while low > 0 and cost(low - 1) - cost(best) <= rise:
+        low -= 1
+    high = best
+    while high < k_max and cost(high + 1) - cost(best) <= rise:
+        high += 1
+    # the half-width: the farthest latency in the set, and half a step of resolution
+    half = max(best - low, high - best) + 0.5
+    return dict(get(best), k=best, low=low, high=high, half_steps=half, bounded=high < k_max, tried=len(tried))
+
+
 def identify(
     record: Record,
     vehicle: Vehicle,
@@ -657,42 +808,64 @@ def identify(
         if record.has(s):
             x = fitted_part.signals[s]
             scales[sensor] = max(float(np.sqrt(np.mean(x * x))), 1e-9)
-    fit_seq = _build_sequences(vehicle, record, fit_windows, "fit")
-    held_seq = _build_sequences(vehicle, record, held_windows, "hold-out") if held_windows else None
-
     nominal = vehicle.nominal()
+    dt = vehicle.timestep
+    stepped = [n for n in names if vehicle.parameter(n).steps]  # servo_latency: an outer search over whole steps
+    continuous = [n for n in names if n not in stepped]
+    k_file = int(round(nominal.get("servo_latency", 0.0) / dt))  # the latency the file's actuator delay carries
+
+    build = _build_model_fn(vehicle)
+    modify = _residual_factory(vehicle, scales)
+    common = dict(build_model=build, modify_residual=modify, n_threads=1)
+
+    def problem(k: int):
+        """Sequences and residual functions with a latency of ``k`` physics steps (the file has ``k_file``)."""
+        fit_seq = _build_sequences(vehicle, record, fit_windows, "fit", k - k_file, nominal)
+        held_seq = (_build_sequences(vehicle, record, held_windows, "hold-out", k - k_file, nominal)
+                    if held_windows else None)
+        return (fit_seq, held_seq, sid.build_residual_fn(models_sequences=[fit_seq], **common),
+                sid.build_residual_fn(models_sequences=[held_seq], **common) if held_seq else None)
+
     params = sid.ParameterDict()
     for p in vehicle.available():
+        if p.steps:
+            continue  # not a mujoco.sysid parameter: it changes the model's history buffer (its state vector)
         value = nominal[p.name]
         low, high = p.bounds(vehicle.spec, value)
 
         def modifier(spec, param, _p=p):
             _p.write(spec, float(param.value[0]))
 
-        params.add(sid.Parameter(p.name, value, low, high, frozen=p.name not in names, modifier=modifier))
-    build = _build_model_fn(vehicle)
-    modify = _residual_factory(vehicle, scales)
-    common = dict(build_model=build, modify_residual=modify, n_threads=1)
-    residual_fn = sid.build_residual_fn(models_sequences=[fit_seq], **common)
-    held_fn = sid.build_residual_fn(models_sequences=[held_seq], **common) if held_seq else None
+        params.add(sid.Parameter(p.name, value, low, high, frozen=p.name not in continuous, modifier=modifier))
 
-    not_fitted: dict[str, str] = {}
-    initial = params.copy()
-    while True:
-        free = [n for n in names if n not in not_fitted]
-        for n in params.keys():
-            params[n].frozen = n not in free
-            if n in not_fitted:
-                params[n].value = params[n].nominal.copy()
-        params.move_off_bounds()  # a parameter that starts on a bound stalls there otherwise (mujoco.sysid's advice)
-        scale = np.array([max(abs(params[n].nominal[0]), 1e-3) for n in free])
+    def optimise(start, residual_fn, free):
+        """mujoco.sysid's Gauss-Newton from ``start`` over ``free``: (params, result, status, iterations, residuals)."""
+        start = start.copy()
+        for n in start.keys():
+            start[n].frozen = n not in free
+        start.move_off_bounds()  # a parameter that starts on a bound stalls there otherwise (mujoco.sysid's advice)
+        scale = np.array([max(abs(start[n].nominal[0]), 1e-3) for n in free])
         output = io.StringIO()
         with _quiet():
-            opt_params, result = sid.optimize(params, residual_fn, optimizer="mujoco", verbose=False,
-                                              max_iters=max_iterations, output=output, x_scale=scale, xtol=XTOL)
+            opt, res = sid.optimize(start, residual_fn, optimizer="mujoco", verbose=False, max_iters=max_iterations,
+                                    output=output, x_scale=scale, xtol=XTOL)
         status, _ = _status(output.getvalue())
-        iterations = max(len(result.get("extras", {}).get("objective", [])) - 1, 0)  # one per step, then the end
-        residuals, _, _ = residual_fn(opt_params.as_vector(), opt_params)
+        iterations = max(len(res.get("extras", {}).get("objective", [])) - 1, 0)  # one per step, then the end
+        return opt, res, status, iterations, residual_fn(opt.as_vector(), opt)[0]
+
+    fit_seq, held_seq, residual_fn, held_fn = problem(k_file)
+    nominal_held_fn = held_fn
+    not_fitted: dict[str, str] = {}
+    initial = params.copy()
+    free: list[str] = []
+    if not continuous:  # only the latency: the rest stays the file's, the search below moves the latency
+        opt_params, result, status, iterations = initial.copy(), None, "DX_TOL", 0
+        residuals, intervals = residual_fn(opt_params.as_vector(), opt_params)[0], []
+    while continuous:
+        free = [n for n in continuous if n not in not_fitted]
+        for n in not_fitted:
+            params[n].value = params[n].nominal.copy()
+        opt_params, result, status, iterations, residuals = optimise(params, residual_fn, free)
         with np.errstate(invalid="ignore", divide="ignore"):  # a zero Jacobian (nothing moves the fit): NaN, below
             _, intervals = sid.calculate_intervals(residuals, result.jac)
         if status not in CONVERGED:
@@ -712,22 +885,49 @@ def identify(
             if explicit:
                 raise UnidentifiableError(n, f"cannot identify {n} ({vehicle.parameter(n).what}): {reason}")
             not_fitted[n] = reason
-        if len(not_fitted) == len(names):
-            first = names[0]
+        if len(not_fitted) == len(continuous):
+            first = continuous[0]
             raise UnidentifiableError(first, f"cannot identify {first} ({vehicle.parameter(first).what}):"
                                              f" {not_fitted[first]}")
         params = opt_params
         for n in not_fitted:
             params[n].value = params[n].nominal.copy()
 
+    latency = None
+    if stepped and status in CONVERGED:
+        best = _latency_search(k_file, int(round(MAX_LATENCY_S / dt)), len(free), len(scales),
+                               {"opt": opt_params, "result": result, "status": status, "iterations": iterations,
+                                "residuals": residuals, "problem": (fit_seq, held_seq, residual_fn, held_fn)},
+                               lambda k, start: _trial(k, start, problem, optimise, free or None))
+        if best["bounded"]:
+            latency = best
+            opt_params, result, status, iterations, residuals = (best["opt"], best["result"], best["status"],
+                                                                 best["iterations"], best["residuals"])
+            fit_seq, held_seq, residual_fn, held_fn = best["problem"]
+            if continuous:
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    _, intervals = sid.calculate_intervals(residuals, result.jac)
+        else:
+            reason = (f"the fit's cost is as good at {MAX_LATENCY_S * 1e3:g} ms as at the best latency"
+                      f" ({best['k'] * dt * 1e3:g} ms): the data do not bound it")
+            if explicit:
+                raise UnidentifiableError("servo_latency", f"cannot identify servo_latency: {reason}")
+            not_fitted["servo_latency"] = reason
+
     x_opt = opt_params.as_vector()
-    cost0 = _rms(residual_fn(initial.as_vector(), initial)[0]) ** 2
+    cost0 = _rms(problem(k_file)[2](initial.as_vector(), initial)[0]) ** 2 if latency else \
+        _rms(residual_fn(initial.as_vector(), initial)[0]) ** 2
     cost = _rms(residuals) ** 2
     results = []
-    free = [n for n in names if n not in not_fitted]
-    half_by_name = dict(zip(free, intervals))
+    free = [n for n in continuous if n not in not_fitted]
+    half_by_name = dict(zip(free, intervals)) if continuous else {}
     for p in vehicle.available():
-        v = float(opt_params[p.name].value[0])
+        if p.steps and latency is not None:
+            results.append(ParameterResult(p.name, p.unit, p.what, nominal[p.name], latency["k"] * dt,
+                                           latency["half_steps"] * dt, True, resolution=dt,
+                                           range_95=(latency["low"] * dt, latency["high"] * dt)))
+            continue
+        v = float(opt_params[p.name].value[0]) if p.name in params else nominal[p.name]
         if p.name in free:
             results.append(ParameterResult(p.name, p.unit, p.what, nominal[p.name], v, float(half_by_name[p.name]),
                                            True))
@@ -740,7 +940,7 @@ def identify(
         holdout = _per_signal_rms(held_fn, x_opt, opt_params)
         nominal_params = opt_params.copy()
         nominal_params.reset()
-        holdout_nominal = _per_signal_rms(held_fn, nominal_params.as_vector(), nominal_params)
+        holdout_nominal = _per_signal_rms(nominal_held_fn, nominal_params.as_vector(), nominal_params)
     converged = status in CONVERGED
     ident = Identification(
         source=record.source, kind=record.kind, vehicle=vehicle.label, mode=vehicle.mode, timestep=vehicle.timestep,
@@ -751,8 +951,10 @@ def identify(
         _sysid={"initial": initial, "opt": opt_params, "result": result, "residual_fn": residual_fn,
                 "sequences": fit_seq, "build": build, "held_fn": held_fn, "held_seq": held_seq, "free": free},
     )
-    with np.errstate(invalid="ignore", divide="ignore"):
-        covariance = sid.calculate_intervals(residuals, result.jac)[0]
+    covariance = np.zeros((0, 0))
+    if result is not None:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            covariance = sid.calculate_intervals(residuals, result.jac)[0]
     _plants(ident, opt_params, free, covariance)
     if not converged:
         raise NotConvergedError(
@@ -846,12 +1048,25 @@ def _apply(ident: Identification):
     vehicle = ident._vehicle
     spec = vehicle.spec
     for p in ident.parameters:
-        vehicle.parameter(p.name).write(spec, p.value)
+        if not vehicle.parameter(p.name).steps:  # the latency changes the history buffer: the file's text only
+            vehicle.parameter(p.name).write(spec, p.value)
     return spec
 
 
 def fitted_model(ident: Identification):
-    return _apply(ident).compile()
+    """The fitted vehicle compiled, without a latency beyond the file's timing correction (the plant
+    b / (s^2 + a1 s + a0) holds no dead time; a longer history buffer is not linearised either)."""
+    spec = _apply(ident)
+    if ident.mode != "realistic" or spec.actuator(_ACTUATOR) is None:
+        return spec.compile()
+    actuator = spec.actuator(_ACTUATOR)
+    delay, nsample = actuator.delay, actuator.nsample
+    steps = _timing_steps(spec)
+    actuator.delay, actuator.nsample = steps * ident.timestep, max(1, steps) if steps else nsample * 0
+    try:
+        return spec.compile()
+    finally:
+        actuator.delay, actuator.nsample = delay, nsample
 
 
 def _set_word(element, attribute: str, index: int, value: float, where: str) -> None:
@@ -890,6 +1105,10 @@ def fitted_xml(ident: Identification) -> str:
         servo = root.find(f".//dcmotor[@name='{_ACTUATOR}']")
         _set_word(servo, "inductance", 1, values["servo_lag"], where)
         _set_word(servo, "controller", 3, values["servo_rate_limit"], where)
+        if "servo_latency" in values:  # the actuator's delay: the file's timing correction and the latency
+            steps = _timing_steps(spec) + int(round(values["servo_latency"] / vehicle.timestep))
+            servo.set("delay", repr(steps * vehicle.timestep))
+            servo.set("nsample", str(max(1, steps)))
     if plant:
         numeric = root.find(".//numeric[@name='auvmj_target_plant']")
         if numeric is not None:

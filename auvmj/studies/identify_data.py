@@ -9,6 +9,9 @@ the unit the source holds, converted to SI here):
   ``plane_angle_deg``): matched when present.
 - ``disturbance``: an external pitch moment on the hull that was measured or known (N m,
   ``disturbance_Nm``); fed to the vehicle as it was, 0 when absent.
+- ``depth`` (m, positive down; ``depth_m``), ``surge_velocity`` and ``heave_velocity`` (m/s, along and
+  across the hull axis at the centre of buoyancy, heave positive down; ``_m_s``): a vehicle free in surge
+  and heave (REMUS 100) needs them to start each window from the logged state, and matches them.
 
 Sources:
 
@@ -49,6 +52,10 @@ SIGNALS = {
     "pitch_rate": ("rad/s", False, "pitch rate"),
     "plane_angle": ("rad", False, "measured stern-plane angle, positive trailing edge down"),
     "disturbance": ("N m", False, "external pitch moment on the hull, positive nose up"),
+    # a vehicle free in surge and heave (REMUS 100) also needs these, at its centre of buoyancy:
+    "depth": ("m", False, "depth, positive down"),
+    "surge_velocity": ("m/s", False, "velocity along the hull axis, forward"),
+    "heave_velocity": ("m/s", False, "velocity across the hull axis, positive down (body frame)"),
 }
 # unit suffix of a column or --map name -> (signal unit it applies to, factor to SI)
 _SUFFIXES = {
@@ -58,6 +65,8 @@ _SUFFIXES = {
     "_rad_s": ("rad/s", 1.0),
     "_deg_s": ("rad/s", math.pi / 180.0),
     "_Nm": ("N m", 1.0),
+    "_m": ("m", 1.0),
+    "_m_s": ("m/s", 1.0),
 }
 TIME_COLUMNS = ("t_s", "time_s")
 
@@ -94,11 +103,12 @@ class SignalName:
             unit, factor = _SUFFIXES[suffix]
             if unit != si_unit:
                 continue
-            return cls(base, factor, suffix[1:].replace("_s", "/s").replace("Nm", "N m"))
+            return cls(base, factor, unit if suffix in ("_m", "_m_s") else
+                       suffix[1:].replace("_s", "/s").replace("Nm", "N m"))
         names = ", ".join(f"{name} ({unit})" for name, (unit, _, _) in SIGNALS.items())
         raise InputError(
             f"{where}: unknown signal {text!r}; expected one of {names}, optionally with a unit suffix"
-            " (_rad, _deg, _rad_s, _deg_s, _Nm)"
+            " (_rad, _deg, _rad_s, _deg_s, _Nm, _m, _m_s)"
         )
 
 

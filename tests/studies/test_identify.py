@@ -150,6 +150,69 @@ def test_an_existing_out_file_is_refused(identified, trial, capsys):
     assert "exists; use --overwrite" in one_error_line(err, "identify")
 
 
+LATENCY_STEPS = 12  # the servo's dead time in the vehicle below (physics steps of 1 ms), not told to the fit
+
+
+@pytest.fixture(scope="module")
+def latency_record():
+    """The model card's realistic vehicle with a 12 ms servo latency (its actuator delay 12 steps beyond the
+    file's one-step timing correction), stepped by plain MuJoCo under a held 100 Hz command of steps within
+    the servo's rate limit and beyond it, logged at 100 Hz with a noisy AHRS (0.01 deg, 0.05 deg/s). The
+    testbed's scenarios have no servo latency, so the run is MuJoCo's own."""
+    from auvmj.studies.identify_data import Record
+    from auvmj.vehicle.calibration import build_model
+
+    one = 'delay="0.001" nsample="1"'
+    xml = build_model(mode="realistic").xml
+    assert one in xml
+    model = mujoco.MjModel.from_xml_string(
+        xml.replace(one, f'delay="{(1 + LATENCY_STEPS) * 0.001!r}" nsample="{1 + LATENCY_STEPS}"'))
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    levels = np.radians([0.0, 3.0, -2.0, 4.0, -3.0, 1.0])
+    n = 2200  # physics steps; the command changes every 400 (whole steps: no rounding of its times)
+    command = levels[np.minimum(np.arange(n) // 400, levels.size - 1)]
+    rows = np.zeros((n, 3))
+    for i in range(n):
+        rows[i] = data.qpos[0], data.qvel[0], data.qpos[1]  # the state at step i, before command[i] acts
+        data.ctrl[0] = command[i]
+        mujoco.mj_step(model, data)
+    keep = slice(None, None, 10)  # logged at 100 Hz
+    rng = np.random.default_rng(1)
+    t = np.arange(n)[keep] * model.opt.timestep
+    return Record("MuJoCo run with a 12 ms servo latency", "CSV", t, {
+        "command": command[keep], "pitch": rows[keep, 0] + rng.normal(0.0, math.radians(0.01), t.size),
+        "pitch_rate": rows[keep, 1] + rng.normal(0.0, math.radians(0.05), t.size), "plane_angle": rows[keep, 2]})
+
+
+def test_a_servo_latency_the_fit_is_not_told_comes_back_within_its_interval(latency_record):
+    """The latency moves in whole physics steps (the fit sees no gradient in it): the outer search over
+    whole steps finds it, its 95 % set (the profile likelihood, the residuals' correlation counted) holds
+    the truth, and the fitted file carries it as the actuator's delay."""
+    from auvmj.studies.identify import fitted_xml, identify, load_vehicle
+
+    vehicle = load_vehicle("paper")
+    assert vehicle.nominal()["servo_latency"] == 0.0  # the model card's file: its one-step delay is timing
+    result = identify(latency_record, vehicle, ["servo_latency"])
+    (p,) = [p for p in result.parameters if p.fitted]
+    truth = LATENCY_STEPS * 1e-3
+    assert p.name == "servo_latency" and p.resolution == pytest.approx(1e-3)
+    assert p.value == pytest.approx(round(p.value / 1e-3) * 1e-3)  # whole steps
+    assert abs(p.value - truth) <= p.interval, p
+    assert p.range_95[0] - 0.5e-3 <= truth <= p.range_95[1] + 0.5e-3
+    assert 0.5e-3 <= p.interval <= 5e-3  # resolved to a few steps, and never finer than half a step
+    assert abs(p.value - p.nominal) > 2 * p.interval  # the file's 0 is refused
+    steps = 1 + round(p.value / 1e-3)
+    assert f'delay="{steps * 1e-3!r}" nsample="{steps}"' in fitted_xml(result)
+
+
+def test_the_latency_s_timing_correction_is_the_calibration_s():
+    from auvmj.studies import identify
+    from auvmj.vehicle.calibration import REALISTIC_COMMAND_DELAY_STEPS
+
+    assert identify.VEHICLES["paper"].timing_steps == REALISTIC_COMMAND_DELAY_STEPS
+
+
 # --- (2) another simulator's log --------------------------------------------------------------------
 
 
