@@ -42,6 +42,7 @@ import math
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from dataclasses import replace as dataclasses_replace
 from pathlib import Path
 
 import numpy as np
@@ -246,6 +247,169 @@ PAPER_PARAMETERS = (
 )
 
 
+# --- REMUS 100: the hydrodynamic terms of its model card (models/remus100/README.md), each read from and
+# written to the MJCF fields that carry it (auvmj.vehicle.remus100.design builds them from the same terms) ---
+
+_DRAG_BODY, _FIN, _FIN_TRIM, _BODY_LIFT, _ADDED_MASS = "crossflow_drag", "fin_lift", "fin_trim_lift", "body_lift", \
+    "added_mass"
+_DRAG_TERMS = ("X_u|u|", "Z_w|w|", "M_q|q|")
+
+
+def _box(mass: float, inertia) -> tuple[float, float, float]:
+    """MuJoCo's equivalent inertia box (half-sizes, m) of a body: r_i = sqrt(3 / (2 m) (I_j + I_k - I_i))."""
+    ix, iy, iz = (float(v) for v in inertia)
+    return tuple(math.sqrt(max(3.0 / (2.0 * mass) * (a + b - c), 0.0)) for a, b, c in
+                 ((iy, iz, ix), (ix, iz, iy), (ix, iy, iz)))
+
+
+def _drag_terms(spec) -> dict[str, float]:
+    """X_u|u|, Z_w|w|, M_q|q| of the inertia-box body: f_x = -2 rho r_y r_z |u| u, f_z = -2 rho r_x r_y |w| w,
+    g_y = -rho/2 r_y (r_x^4 + r_z^4) |q| q (MuJoCo's inertia-box fluid model; the model card)."""
+    body = spec.body(_DRAG_BODY)
+    rx, ry, rz = _box(float(body.mass), body.inertia)
+    rho = float(spec.option.density)
+    return {"X_u|u|": -2 * rho * ry * rz, "Z_w|w|": -2 * rho * rx * ry, "M_q|q|": -rho / 2 * ry * (rx**4 + rz**4)}
+
+
+def _set_drag(spec, name: str, value: float) -> None:
+    """One drag term changed, the other two kept: the box solved in closed form (as remus100.design does)."""
+    terms = dict(_drag_terms(spec), **{name: value})
+    rho = float(spec.option.density)
+    p1, p2 = -terms["X_u|u|"] / (2 * rho), -terms["Z_w|w|"] / (2 * rho)
+    ry = (rho * (p1**4 + p2**4) / (-2.0 * terms["M_q|q|"])) ** (1.0 / 3.0)
+    rx, rz = p2 / ry, p1 / ry
+    body = spec.body(_DRAG_BODY)
+    m = float(body.mass)
+    body.inertia[:] = [m / 3 * (ry**2 + rz**2), m / 3 * (rx**2 + rz**2), m / 3 * (rx**2 + ry**2)]
+
+
+def _drag_parameter(name: str, unit: str, what: str) -> FitParameter:
+    return FitParameter(name, unit, what, lambda spec, model, _n=name: _drag_terms(spec)[_n],
+                        lambda spec, value, _n=name: _set_drag(spec, _n, value),
+                        lambda spec, nominal: tuple(sorted((nominal / 10.0, nominal * 10.0))))
+
+
+def _trim_flow_angle(spec) -> float:
+    """The flow angle at the trim the lift elements are matched at: the surge slide's tilt (level flight, the
+    slides along the hull axes at the trim pitch; remus100.design)."""
+    axis = spec.joint("surge").axis
+    return math.atan2(float(axis[2]), float(axis[0]))
+
+
+def _kappa(spec, geom) -> float:
+    """MuJoCo's Kutta lift per unit Kutta coefficient at small incidence, kg/m: rho pi (b/c)(a^2 - c^2)."""
+    a, b, c = (float(v) for v in spec.geom(geom).size)
+    return float(spec.option.density) * math.pi * (b / c) * (a * a - c * c)
+
+
+def _read_fin(spec, model) -> float:
+    """Z_uud (kg/(m rad)) from the fin element's Kutta coefficient: the slope -Z_uud u^2 per rad (Kutta lift's
+    slope is 1 at zero incidence, and the element meets the trim flow edge-on; remus100.design)."""
+    return -float(spec.geom(_FIN).fluid_coefs[3]) * _kappa(spec, _FIN) / math.cos(_trim_flow_angle(spec))
+
+
+def _write_fin(spec, value: float) -> None:
+    """The fin's Kutta coefficient for Z_uud, and the trim-force element's scaled with it (its force is the
+    fin's at the trim incidence, Z_uud u^2 (delta0 + tan gamma0)); M_uud = -x_fin Z_uud follows (x_fin kept).
+    The combined Z_uw and M_uw stay (Prestero's table gives them apart): the body-lift element takes what the
+    fin's share of them no longer does (its lift slope L = -Z_uw + Z_uud, its station), as remus100.design
+    splits them. The fin's shares of Z_uq and M_uq move with it (no other element carries them)."""
+    m_uw = _read_m_uw(spec, None)
+    old = _read_fin(spec, None)
+    ratio = value / old
+    spec.geom(_FIN).fluid_coefs[3] *= ratio
+    spec.geom(_FIN_TRIM).fluid_coefs[3] *= ratio
+    slope = _body_lift_slope(spec)
+    scale = (slope + (value - old)) / slope  # L = -Z_uw - F, F = -Z_uud
+    spec.geom(_BODY_LIFT).fluid_coefs[3] *= scale
+    spec.geom(_BODY_LIFT).fluid_coefs[4] *= scale  # Magnus L x_L / (rho V)
+    _write_m_uw(spec, m_uw)
+
+
+def _pitch_armature_share(spec) -> float:
+    """-Z_wdot x_c^2: the heave armature's share of the pitch added inertia (the joints at x_c)."""
+    x_c = float(spec.joint(_PITCH).pos[0])
+    return float(spec.joint("heave").armature) * x_c * x_c
+
+
+def _read_m_qdot(spec, model) -> float:
+    return -(float(spec.joint(_PITCH).armature) + _pitch_armature_share(spec))
+
+
+def _write_m_qdot(spec, value: float) -> None:
+    spec.joint(_PITCH).armature = -value - _pitch_armature_share(spec)
+
+
+def _body_lift_slope(spec) -> float:
+    """L (kg/m): the body-lift element's lift per u w at the trim (its Kutta coefficient times the slope of
+    MuJoCo's lift law at its incidence there, over cos gamma0; remus100.design)."""
+    from auvmj.vehicle.prestero import kutta_shape
+
+    geom = spec.geom(_BODY_LIFT)
+    w, _, y, _ = (float(v) for v in geom.quat)
+    gamma0 = _trim_flow_angle(spec)
+    alpha0 = -2.0 * math.atan2(y, w) + gamma0  # the element's mount (a nose-up rotation about -y) plus the flow
+    a, _, c = (float(v) for v in geom.size)
+    k, h = (a / c) ** 2, 1e-6
+    slope = (kutta_shape(alpha0 + h, k) - kutta_shape(alpha0 - h, k)) / (2 * h)
+    return float(geom.fluid_coefs[3]) * _kappa(spec, _BODY_LIFT) * slope / math.cos(gamma0)
+
+
+_MUNK: dict[int, float] = {}  # id(spec) -> its Munk coefficient (no parameter here moves the ellipsoid)
+
+
+def _munk(spec) -> float:
+    """(Z_wdot - X_udot) of the added-mass ellipsoid: its virtual masses across less along (kg), as MuJoCo
+    computes them (geom_fluid) from its semi-axes and the water's density."""
+    import mujoco
+
+    if id(spec) not in _MUNK:
+        model = spec.compile()
+        g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, _ADDED_MASS)
+        virtual = model.geom_fluid[g, 6:9] * model.opt.density
+        _MUNK[id(spec)] = float(virtual[2] - virtual[0])
+    return _MUNK[id(spec)]
+
+
+def _read_m_uw(spec, model) -> float:
+    """M_uw (kg): the Munk moment's, the fin's (x_fin Z_uud... as -x_fin Z_uwf) and the body lift's shares."""
+    x_fin = float(spec.body(_PLANE).pos[0])
+    return _munk(spec) + x_fin * -_read_fin(spec, model) + _body_lift_slope(spec) * float(spec.geom(_BODY_LIFT).pos[0])
+
+
+def _write_m_uw(spec, value: float) -> None:
+    """The body-lift element moved along the hull (x_L) so that its share gives M_uw, its Magnus coefficient
+    moved with it (it cancels the pitch-rate part of the element's incidence, proportional to x_L)."""
+    geom = spec.geom(_BODY_LIFT)
+    x_old = float(geom.pos[0])
+    x_new = x_old + (value - _read_m_uw(spec, None)) / _body_lift_slope(spec)
+    geom.pos[0] = x_new
+    geom.fluid_coefs[4] *= x_new / x_old
+
+
+REMUS_PARAMETERS = (
+    _drag_parameter("M_q|q|", "kg m^2/rad^2", "pitch cross-flow drag (quadratic pitch damping)"),
+    _drag_parameter("Z_w|w|", "kg/m", "heave cross-flow drag"),
+    _drag_parameter("X_u|u|", "kg/m", "axial drag"),
+    FitParameter("M_qdot", "kg m^2/rad", "pitch added inertia", _read_m_qdot, _write_m_qdot,
+                 lambda spec, nominal: (10.0 * nominal, 0.0)),
+    FitParameter("Z_uud", "kg/(m rad)", "stern-plane lift slope (M_uud = -x_fin Z_uud with it; Z_uw, M_uw kept)",
+                 _read_fin, _write_fin,
+                 _signed_bounds),
+    FitParameter("M_uw", "kg", "pitch moment per u w (Munk, fin and body lift; the body lift's share moves)",
+                 _read_m_uw, _write_m_uw, lambda spec, nominal: (nominal - 40.0, nominal + 40.0)),
+    *(dataclasses_replace(p, default=False) for p in PAPER_PARAMETERS if p.servo),
+)
+REMUS_DEFAULTS = ("M_q|q|", "M_qdot", "Z_uud", "M_uw")
+REMUS_PARAMETERS = tuple(dataclasses_replace(p, default=p.name in REMUS_DEFAULTS) for p in REMUS_PARAMETERS)
+
+
+def _remus_xml(mode: str) -> str:
+    from auvmj.vehicle.remus100 import build_remus100
+
+    return build_remus100().xml
+
+
 _REALISTIC_DELAY_STEPS = 1  # auvmj.vehicle.calibration.REALISTIC_COMMAND_DELAY_STEPS (a test checks they agree)
 
 
@@ -264,12 +428,14 @@ class VehicleKind:
     xml: Callable[[str], str]  # mode -> the vehicle's MJCF
     parameters: tuple[FitParameter, ...]
     timing_steps: int = 0  # actuator delay (physics steps) its realistic files carry as timing, not latency
+    free_hull: bool = False  # free in surge and heave (REMUS 100): depth and the hull's velocities are states
 
 
 # Adding a vehicle (REMUS 100) is one entry: its file and the hydrodynamic terms of its model card.
 VEHICLES: dict[str, VehicleKind] = {
     "paper": VehicleKind("auv_pitch", "models/auv_pitch/README.md", _paper_xml, PAPER_PARAMETERS,
                          timing_steps=_REALISTIC_DELAY_STEPS),
+    "remus100": VehicleKind("remus100", "models/remus100/README.md", _remus_xml, REMUS_PARAMETERS, free_hull=True),
 }
 PARAMETERS: dict[str, tuple[FitParameter, ...]] = {kind.model_name: kind.parameters for kind in VEHICLES.values()}
 
@@ -284,6 +450,11 @@ class Vehicle:
     model: object  # the nominal compiled model
     mode: str
     table: tuple[FitParameter, ...]
+    kind: VehicleKind | None = None
+
+    @property
+    def free_hull(self) -> bool:
+        return bool(self.kind and self.kind.free_hull)
 
     @property
     def timestep(self) -> float:
@@ -332,14 +503,18 @@ def load_vehicle(vehicle: str, mode: str = "realistic") -> Vehicle:
             f"--vehicle {label}: a model named {spec.modelname!r}, for which no fittable parameters are known"
             f" (known: {', '.join(PARAMETERS)})"
         )
-    text_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXT, MODE_TEXT)
-    if text_id < 0:
-        raise InputError(f"--vehicle {label}: the file has no <text name='{MODE_TEXT}'>: not written by auvmj")
-    start = model.text_adr[text_id]
-    file_mode = bytes(model.text_data[start: start + model.text_size[text_id] - 1]).decode()
-    _prepare(spec)
-    model = spec.compile()
-    return Vehicle(label, xml, spec, model, file_mode, table)
+    kind = next(k for k in VEHICLES.values() if k.model_name == (spec.modelname or name))
+    if kind.free_hull:
+        file_mode = "realistic"  # REMUS 100's files have the realistic servo only
+    else:
+        text_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXT, MODE_TEXT)
+        if text_id < 0:
+            raise InputError(f"--vehicle {label}: the file has no <text name='{MODE_TEXT}'>: not written by auvmj")
+        start = model.text_adr[text_id]
+        file_mode = bytes(model.text_data[start: start + model.text_size[text_id] - 1]).decode()
+        _prepare(spec)
+        model = spec.compile()
+    return Vehicle(label, xml, spec, model, file_mode, table, kind)
 
 
 def _prepare(spec) -> None:
@@ -399,6 +574,49 @@ def _rate_limited(t: np.ndarray, u: np.ndarray, rate: float, dt: float) -> np.nd
     return out
 
 
+def _slides(model) -> tuple[np.ndarray, float, list[int], list[int]]:
+    """A free-hull vehicle's surge and heave slides: S (columns: their world (x, z) directions; the hull body
+    is the world's at qpos 0), the pitch hinge's station x_c (m from the centre of buoyancy, the body's
+    origin), and the slides' qpos and dof addresses."""
+    joints = [model.joint(n) for n in ("surge", "heave")]
+    axes = [model.jnt_axis[j.id] for j in joints]
+    S = np.array([[axes[0][0], axes[1][0]], [axes[0][2], axes[1][2]]])
+    x_c = float(model.jnt_pos[model.joint(_PITCH).id][0])
+    return S, x_c, [int(model.jnt_qposadr[j.id]) for j in joints], [int(model.jnt_dofadr[j.id]) for j in joints]
+
+
+def _hull_state(model, theta: float, q: float, depth: float, u: float, w: float) -> tuple[np.ndarray, np.ndarray]:
+    """Slide positions and velocities for the centre of buoyancy at ``depth`` (m, down) moving at (u, w) in the
+    hull frame (w down), pitch theta (nose up) and rate q: the pitch hinge's point x_c at x_c along the hull
+    axis from the CB (as auvmj.vehicle.remus100.set_body_state places it)."""
+    S, x_c, _, _ = _slides(model)
+    ct, st = math.cos(theta), math.sin(theta)
+    vx, vz = u * ct + w * st, u * st - w * ct  # world velocity of the CB (z up; Prestero's w is down)
+    return (S.T @ np.array([x_c * ct, -depth + x_c * st]),
+            S.T @ np.array([vx - q * x_c * st, vz + q * x_c * ct]))
+
+
+def _hull_outputs(model, qpos: np.ndarray, qvel: np.ndarray) -> dict[str, np.ndarray]:
+    """Depth (m, down) and the hull-frame (u, w down) of the centre of buoyancy, from rows of qpos and qvel."""
+    S, x_c, qa, da = _slides(model)
+    pa, va = int(model.jnt_qposadr[model.joint(_PITCH).id]), int(model.jnt_dofadr[model.joint(_PITCH).id])
+    theta, q = qpos[:, pa], qvel[:, va]
+    ct, st = np.cos(theta), np.sin(theta)
+    p = qpos[:, qa] @ S.T
+    v = qvel[:, da] @ S.T
+    vx, vz = v[:, 0] + x_c * q * st, v[:, 1] - x_c * q * ct
+    return {"depth": -(p[:, 1] - x_c * st), "surge_velocity": vx * ct + vz * st, "heave_velocity": vx * st - vz * ct}
+
+
+HULL_SIGNALS = ("depth", "surge_velocity", "heave_velocity")
+
+
+def ctrl_names_of(model) -> list[str]:
+    import mujoco
+
+    return [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, i) for i in range(model.nu)]
+
+
 def _build_sequences(vehicle: Vehicle, record: Record, windows: list[Window], name: str, latency_steps: int = 0,
                      nominal: dict[str, float] | None = None):
     """The windows as ``mujoco.sysid`` sequences. ``latency_steps``: the servo's latency beyond the file's own
@@ -421,11 +639,15 @@ def _build_sequences(vehicle: Vehicle, record: Record, windows: list[Window], na
     # The servo's state is not logged: estimated, it is wrong by a little that decays with its lag, so each
     # window's simulation starts LEAD_LAGS lags before the window and scores only the window's own samples.
     lead = LEAD_LAGS * nominal["servo_lag"] if vehicle.mode == "realistic" else 0.0
+    ctrl_names = ctrl_names_of(model)
     measured = [s for s in ("pitch", "pitch_rate", "plane_angle") if record.has(s)]
     sensors = {"pitch": "pitch", "pitch_rate": "pitch_rate", "plane_angle": "stern_plane_angle"}
+    if vehicle.free_hull:
+        measured += list(HULL_SIGNALS)
+        sensors.update({h: h for h in HULL_SIGNALS})
+        thrust = float(model.key_ctrl[0][ctrl_names.index("propeller")]) if model.nkey else 0.0
     names = [sensors[s] for s in measured]
     initial, controls, sensordata, labels = [], [], [], []
-    ctrl_names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, i) for i in range(model.nu)]
     for w in windows:
         k0 = int(np.argmin(np.abs(t - max(w.start_s - lead, t[0]))))
         theta, slope = _smoothed(t, record.signals["pitch"], t[k0], SMOOTHING_S)
@@ -443,7 +665,18 @@ def _build_sequences(vehicle: Vehicle, record: Record, windows: list[Window], na
             current = delta  # the servo's output, which the hinge follows within a few steps
             ks = max(int(np.searchsorted(t, t[k0] - shift + 1e-6 * dt, side="right")) - 1, 0)  # what the servo sees
             act = np.array([setpoint[ks] if setpoint is not None else current, current])[-model.na:]
-        state = sid.create_initial_state(model, np.array([theta, delta]), np.array([q, delta_rate]), act)
+        if vehicle.free_hull:
+            qpos, qvel = np.zeros(model.nq), np.zeros(model.nv)
+            hull = [_smoothed(t, record.signals[h], t[k0], SMOOTHING_S)[0] for h in HULL_SIGNALS]
+            slide_q, slide_v = _hull_state(model, theta, q, *hull)
+            _, _, qa, da = _slides(model)
+            qpos[qa], qvel[da] = slide_q, slide_v
+            for joint, x, v in ((_PITCH, theta, q), (_HINGE, delta, delta_rate)):
+                qpos[model.jnt_qposadr[model.joint(joint).id]] = x
+                qvel[model.jnt_dofadr[model.joint(joint).id]] = v
+        else:
+            qpos, qvel = np.array([theta, delta]), np.array([q, delta_rate])
+        state = sid.create_initial_state(model, qpos, qvel, act)
         state[0] = t[k0]  # mjSTATE_FULLPHYSICS starts with the time: the rollout runs on the log's clock
         inside = (t > max(w.start_s, t[k0]) + 1e-9) & (t <= w.stop_s + 1e-9)
         stop = float(t[inside][-1]) if inside.any() else t[k0]
@@ -458,9 +691,14 @@ def _build_sequences(vehicle: Vehicle, record: Record, windows: list[Window], na
         columns[:, ctrl_names.index(_ACTUATOR)] = held(u, shift)
         if _DISTURBANCE in ctrl_names:
             columns[:, ctrl_names.index(_DISTURBANCE)] = held(dist, 0.0) if dist is not None else 0.0
+        if vehicle.free_hull:
+            columns[:, ctrl_names.index("propeller")] = thrust  # held at the file's trim thrust (the model card)
         controls.append(sid.TimeSeries.from_control_names(grid, columns, model))
         values = np.column_stack([record.signals[s][inside] for s in measured])
-        sensordata.append(sid.TimeSeries.from_names(t[inside], values, model, names))
+        if vehicle.free_hull:  # depth and the hull's velocities are not single sensors: signals of our own
+            sensordata.append(sid.TimeSeries.from_custom_map(t[inside], values, names))
+        else:
+            sensordata.append(sid.TimeSeries.from_names(t[inside], values, model, names))
         initial.append(state)
         labels.append(f"{w.start_s:.2f}-{w.stop_s:.2f} s")
     with _quiet():
@@ -500,7 +738,9 @@ def _residual_factory(vehicle: Vehicle, scales: dict[str, float]):
     def modify_residual(params, pred_sensordata, measured_sensordata, model_, return_pred_all, state=None, **_):
         mapping = measured_sensordata.signal_mapping
         names = list(mapping)
-        predicted = np.column_stack([state[:, columns[n]] for n in names])
+        if vehicle.free_hull:
+            hull = _hull_outputs(model, state[:, 1:1 + model.nq], state[:, 1 + model.nq:1 + model.nq + model.nv])
+        predicted = np.column_stack([hull[n] if n in HULL_SIGNALS else state[:, columns[n]] for n in names])
         pred = sid.TimeSeries(state[:, 0], predicted, mapping)
         pred = pred.resample(measured_sensordata.times)
         weights = np.array([1.0 / scales[n] for n in names])
@@ -804,9 +1044,19 @@ def identify(
     held_windows = [w for w in windows if w.held_out]
     scales = {}
     sensor_of = {"pitch": "pitch", "pitch_rate": "pitch_rate", "plane_angle": "stern_plane_angle"}
+    if vehicle.free_hull:
+        missing = [h for h in HULL_SIGNALS if not record.has(h)]
+        if missing:
+            raise InputError(
+                f"DATA {record.source!r} has no {', '.join(missing)} signal: the vehicle {vehicle.label} is free in"
+                " surge and heave, so each window starts from the logged depth and hull velocities (columns"
+                " depth_m, surge_velocity_m_s, heave_velocity_m_s, or --map)")
+        sensor_of.update({h: h for h in HULL_SIGNALS})
     for s, sensor in sensor_of.items():
         if record.has(s):
             x = fitted_part.signals[s]
+            if vehicle.free_hull:  # about its trim: REMUS flies at a depth, a speed and a trim pitch and plane
+                x = x - x.mean()
             scales[sensor] = max(float(np.sqrt(np.mean(x * x))), 1e-9)
     nominal = vehicle.nominal()
     dt = vehicle.timestep
@@ -1077,6 +1327,46 @@ def _set_word(element, attribute: str, index: int, value: float, where: str) -> 
     element.set(attribute, " ".join(words))
 
 
+def _remus_fitted_xml(ident: Identification) -> str:
+    """REMUS 100: the builder's MJCF (its comments kept) with the fields that carry the fitted terms set from
+    the fitted spec (the drag body's inertia, the pitch armature, the fin and trim-force elements' Kutta
+    coefficients, the body-lift element's station and Magnus coefficient, the servo)."""
+    import xml.etree.ElementTree as ET
+
+    vehicle = ident._vehicle
+    spec = _apply(ident)
+    root = ET.fromstring(vehicle.xml, parser=ET.XMLParser(target=ET.TreeBuilder(insert_comments=True)))
+    where = vehicle.label
+
+    def words(element, attribute, values):
+        if element is None or element.get(attribute) is None:
+            raise InputError(f"--vehicle {where}: the file has no {attribute} to write the fitted value into")
+        element.set(attribute, " ".join(repr(float(v)) for v in values))
+
+    words(root.find(f".//body[@name='{_DRAG_BODY}']/inertial"), "diaginertia", spec.body(_DRAG_BODY).inertia)
+    words(root.find(f".//joint[@name='{_PITCH}']"), "armature", [spec.joint(_PITCH).armature])
+    for geom in (_FIN, _FIN_TRIM, _BODY_LIFT):
+        words(root.find(f".//geom[@name='{geom}']"), "fluidcoef", spec.geom(geom).fluid_coefs)
+    words(root.find(f".//geom[@name='{_BODY_LIFT}']"), "pos", spec.geom(_BODY_LIFT).pos)
+    values = {p.name: p.value for p in ident.parameters}
+    servo = root.find(f".//dcmotor[@name='{_ACTUATOR}']")
+    _set_word(servo, "inductance", 1, values["servo_lag"], where)
+    _set_word(servo, "controller", 3, values["servo_rate_limit"], where)
+    steps = _timing_steps(spec) + int(round(values["servo_latency"] / vehicle.timestep))
+    if steps:
+        servo.set("delay", repr(steps * vehicle.timestep))
+        servo.set("nsample", str(steps))
+    rows = "\n".join(
+        f"       {p.name:<17} {p.value!r:<22} {p.unit:<13}" + (f" +- {p.interval:.3g} (95 %)" if p.fitted else
+                                                                  f" the file's value, not fitted: {p.note}")
+        for p in ident.parameters)
+    header = (f"<!-- Written by `auvmj identify` (auvmj.studies.identify) from {ident.source} ({ident.kind}),"
+              f" starting from the vehicle {ident.vehicle}.\n     Fitted with mujoco.sysid (Prestero's terms, his"
+              f" signs and units):\n{rows}\n     The trim keyframe is the starting vehicle's. Model card:"
+              f" {vehicle.kind.card}. -->\n")
+    return header + ET.tostring(root, encoding="unicode") + "\n"
+
+
 def fitted_xml(ident: Identification) -> str:
     """The calibrated vehicle file's text: the vehicle's own MJCF (its layout and comments kept) with the
     fitted values written at full precision (the shortest text that reads back to the same float, as
@@ -1087,6 +1377,8 @@ def fitted_xml(ident: Identification) -> str:
     import mujoco
 
     vehicle = ident._vehicle
+    if vehicle.free_hull:
+        return _remus_fitted_xml(ident)
     spec = _apply(ident)
     model = spec.compile()
     plant = ident.plant_linearised or ident.plant_from_parameters

@@ -3,7 +3,9 @@
 (1) A log the testbed itself writes (``auvmj run --log``: a vehicle calibrated to another plant, a slower
 servo than the model card's, sensor noise; none of it told to the fit) gives back that vehicle: each
 parameter within its stated 95 % interval of the value the calibration solves for the true plant, and
-the plant within 1 %. (2) A log of another simulator (REMUS 100): skipped until that vehicle exists.
+the plant within 1 %; a servo latency, in whole physics steps, within its interval. (2) A log of another
+simulator (the numpy reference of Prestero's REMUS 100 equations) of a doublet gives a vehicle that flies a
+held-out depth change as close to that simulator as the model card's construction allows.
 (3) Data that cannot identify a parameter, bad input and a fit that does not converge: one line, exit 2
 (exit 1 with the figures for the fit). One fit is shared by the tests of (1) (module-scoped).
 """
@@ -11,7 +13,6 @@ the plant within 1 %. (2) A log of another simulator (REMUS 100): skipped until 
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import math
 import sys
@@ -216,11 +217,177 @@ def test_the_latency_s_timing_correction_is_the_calibration_s():
 # --- (2) another simulator's log --------------------------------------------------------------------
 
 
-@pytest.mark.skipif(importlib.util.find_spec("auvmj.vehicle.remus100") is None,
-                    reason="the REMUS 100 vehicle (auvmj.vehicle.remus100) and its numpy reference are not there yet")
-def test_a_remus_log_of_another_simulator_gives_a_vehicle_that_predicts_a_second_manoeuvre():
-    pytest.skip("not written yet: identify has no REMUS 100 parameter table (its model card's hydrodynamic terms as "
-                "mujoco.sysid parameters); issue 20's check (2) is open")
+# REMUS 100 from a log of the numpy reference (auvmj.vehicle.prestero: Prestero's equations with the terms the
+# MuJoCo construction realises differently put in, RK4; no MuJoCo), flown by a vehicle whose pitch damping and
+# pitch added inertia are not the model card's (the fit is not told them), behind the card's servo.
+TRUE_REMUS = {"M_q|q|": -188.0 * 1.5, "M_qdot": -4.88 * 1.4}
+REMUS_FIT = ["M_q|q|", "M_qdot"]
+REMUS_TIMESTEP_S = 0.002  # the builder's REMUS at 2 ms (half the cost of its 1 ms file; the fit is the same)
+CONTROL_S = 0.01
+
+
+def _reference_flight(c, servo, n, command=None, autopilot=None):
+    """The reference from its own trim, 5 m deep: the command (``command(t, trim_plane)`` or ``autopilot(t, y)``,
+    y = (u, w, q, depth, theta, plane)) held per 10 ms, through the servo (rate limit, then the exact first-order
+    lag, at 1 ms), the plane's mean over each 10 ms fed to RK4. Rows: t, command, u, w, q, depth, theta, plane,
+    each the state at t before that command acts."""
+    from auvmj.vehicle import prestero
+    from auvmj.vehicle.remus100 import DEFAULT_DEPTH_M
+
+    trim = prestero.trim(c, 1.5)
+    x = np.array([trim.u_m_s, trim.w_m_s, 0.0, 0.0, DEFAULT_DEPTH_M, trim.theta_rad])
+    h, slewed, delta = CONTROL_S / 10, trim.delta_rad, trim.delta_rad
+    lag = math.exp(-h / servo.time_constant_s)
+    rows = np.empty((n, 8))
+    for k in range(n):
+        y = (x[0], x[1], x[2], x[4], x[5], delta)
+        u = autopilot(k * CONTROL_S, y) if autopilot else command(k * CONTROL_S, trim.delta_rad)
+        rows[k] = (k * CONTROL_S, u, *y)
+        mean = 0.0
+        for _ in range(10):
+            slewed += min(max(u - slewed, -servo.rate_limit_rad_s * h), servo.rate_limit_rad_s * h)
+            new = slewed + (delta - slewed) * lag
+            mean += 0.05 * (delta + new)
+            delta = new
+        x = prestero.simulate(c, x, [mean], trim.thrust_n, CONTROL_S)[-1]
+    return rows
+
+
+def _mujoco_flight(xml, n, autopilot):
+    """A REMUS file from its trim keyframe under ``autopilot`` every 10 ms; rows as _reference_flight's."""
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    adr = {s: int(model.sensor_adr[model.sensor(s).id]) for s in ("body_velocity", "pitch_rate", "depth", "pitch",
+                                                                   "stern_plane_angle")}
+    sd, per = data.sensordata, int(round(CONTROL_S / model.opt.timestep))
+    rows = np.empty((n, 8))
+    for k in range(n):
+        mujoco.mj_forward(model, data)
+        v = adr["body_velocity"]
+        y = (sd[v], -sd[v + 2], sd[adr["pitch_rate"]], sd[adr["depth"] + 2], sd[adr["pitch"]],
+             sd[adr["stern_plane_angle"]])
+        data.ctrl[0] = u = autopilot(k * CONTROL_S, y)
+        rows[k] = (k * CONTROL_S, u, *y)
+        mujoco.mj_step(model, data, nstep=per)
+    return rows
+
+
+def _depth_autopilot(trim_plane, target):
+    """tests/vehicle/test_remus100_dynamics.py's: depth error to a pitch reference (P, 20 deg limit), PD on pitch."""
+    def autopilot(t, y):
+        _u, _w, q, depth, theta, _plane = y
+        theta_ref = float(np.clip(-0.15 * (target - depth), -0.35, 0.35))
+        return float(np.clip(trim_plane + 2.0 * (theta - theta_ref) + 1.5 * q, -0.43, 0.43))
+    return autopilot
+
+
+def _errors(mj, ref):
+    """Largest difference over the run as a share of the reference's excursion (speed: relative), as the card's."""
+    out = {}
+    for name, i in (("depth", 5), ("pitch", 6), ("plane", 7)):
+        out[name] = np.max(abs((mj[:, i] - mj[0, i]) - (ref[:, i] - ref[0, i]))) / np.max(abs(ref[:, i] - ref[0, i]))
+    out["speed"] = np.max(abs(np.hypot(mj[:, 2], mj[:, 3]) / np.hypot(ref[:, 2], ref[:, 3]) - 1.0))
+    return out
+
+
+@pytest.fixture(scope="module")
+def remus_fit(tmp_path_factory):
+    """The reference's +-10 deg doublet (1 s + 1 s, 3.2 s logged at 100 Hz, sensor noise 0.02 deg, 0.1 deg/s,
+    1 cm, 5 mm/s) identified from the builder's REMUS (the model card's terms), and the vehicle it gives."""
+    from auvmj.studies.identify import fitted_xml, identify, load_vehicle
+    from auvmj.studies.identify_data import Record
+    from auvmj.vehicle import prestero
+    from auvmj.vehicle import remus100 as R
+
+    design = R.design(1.5, prestero.PRESTERO.with_terms(M_qq=TRUE_REMUS["M_q|q|"], M_qdot=TRUE_REMUS["M_qdot"]))
+    truth = R.realised_terms(design)
+    ten = math.radians(10.0)
+    rows = _reference_flight(truth, design.servo, 321, command=lambda t, d0: d0 + (
+        ten if 0.3 <= t < 1.3 else (-ten if 1.3 <= t < 2.3 else 0.0)))
+    rng = np.random.default_rng(2)
+    n = rows.shape[0]
+    record = Record("the numpy reference's doublet", "CSV", rows[:, 0], {
+        "command": rows[:, 1], "pitch": rows[:, 6] + rng.normal(0.0, math.radians(0.02), n),
+        "pitch_rate": rows[:, 4] + rng.normal(0.0, math.radians(0.1), n), "plane_angle": rows[:, 7],
+        "depth": rows[:, 5] + rng.normal(0.0, 0.01, n), "surge_velocity": rows[:, 2] + rng.normal(0.0, 0.005, n),
+        "heave_velocity": rows[:, 3] + rng.normal(0.0, 0.005, n)})
+    start = tmp_path_factory.mktemp("remus") / "remus100_2ms.xml"
+    start.write_text(R.build_remus100(1.5, timestep=REMUS_TIMESTEP_S).xml)
+    vehicle = load_vehicle(str(start))
+    nominal = vehicle.nominal()
+    result = identify(record, vehicle, REMUS_FIT)
+    return {"result": result, "nominal": nominal, "xml": fitted_xml(result), "start": start.read_text(),
+            "truth": truth, "servo": design.servo, "dir": start.parent}
+
+
+def test_the_remus_terms_read_from_its_file_are_its_model_card_s():
+    """Every term the table names, read back from the MJCF fields that carry it, is Prestero's (the card's),
+    and written then read again it is the value written (each field's mapping, both ways)."""
+    from auvmj.studies.identify import REMUS_PARAMETERS, load_vehicle
+    from auvmj.vehicle.prestero import PRESTERO
+
+    card = {"M_q|q|": PRESTERO.M_qq, "Z_w|w|": PRESTERO.Z_ww, "X_u|u|": PRESTERO.X_uu, "M_qdot": PRESTERO.M_qdot,
+            "Z_uud": PRESTERO.Z_uud, "M_uw": PRESTERO.M_uw}
+    vehicle = load_vehicle("remus100")
+    nominal = vehicle.nominal()
+    for name, value in card.items():
+        assert nominal[name] == pytest.approx(value, rel=1e-9), name
+    assert {p.name for p in REMUS_PARAMETERS if p.default} == {"M_q|q|", "M_qdot", "Z_uud", "M_uw"}
+    for name, value in card.items():
+        p = vehicle.parameter(name)
+        p.write(vehicle.spec, 1.3 * value)
+        model = vehicle.spec.compile()
+        assert p.read(vehicle.spec, model) == pytest.approx(1.3 * value, rel=1e-9), name
+        for other, v in card.items():  # the others stay where they were
+            if other != name:
+                assert vehicle.parameter(other).read(vehicle.spec, model) == pytest.approx(v, rel=1e-9), (name, other)
+        p.write(vehicle.spec, value)
+
+
+def test_a_remus_log_of_another_simulator_gives_a_vehicle_that_predicts_a_second_manoeuvre(remus_fit):
+    """Fitted on the doublet, the vehicle flies a held-out manoeuvre, the 5 m depth change under the model
+    card's depth autopilot, against the reference flying it: within the tolerances the card's own test derives
+    for the MuJoCo model against this reference when both have the same coefficients (what is left is the
+    construction's: depth 0.5 %, pitch 2 %, plane 5 % of the excursions, speed 0.2 %;
+    tests/vehicle/test_remus100_dynamics.py). The model card's vehicle (not fitted) is outside them."""
+    from auvmj.vehicle import prestero
+    from auvmj.vehicle.remus100 import DEFAULT_DEPTH_M
+
+    result, nominal = remus_fit["result"], remus_fit["nominal"]
+    assert result.converged
+    for name, truth in TRUE_REMUS.items():  # moved from the card's value towards the vehicle's
+        p = next(q for q in result.parameters if q.name == name)
+        assert p.fitted and abs(p.value - truth) < 0.6 * abs(nominal[name] - truth), (p, truth)
+    assert next(q for q in result.parameters if q.name == "M_q|q|").value == pytest.approx(TRUE_REMUS["M_q|q|"],
+                                                                                         rel=0.1)
+    target = DEFAULT_DEPTH_M + 5.0
+    truth = remus_fit["truth"]
+    ref = _reference_flight(truth, remus_fit["servo"], 2001,
+                            autopilot=_depth_autopilot(prestero.trim(truth, 1.5).delta_rad, target))
+    trim_plane = float(mujoco.MjModel.from_xml_string(remus_fit["start"]).key_ctrl[0][0])
+    fitted = _errors(_mujoco_flight(remus_fit["xml"], 2001, _depth_autopilot(trim_plane, target)), ref)
+    card = _errors(_mujoco_flight(remus_fit["start"], 2001, _depth_autopilot(trim_plane, target)), ref)
+    assert ref[-1, 5] - ref[0, 5] > 4.0  # it went down
+    tolerance = {"depth": 0.005, "pitch": 0.02, "plane": 0.05, "speed": 0.002}
+    for name, limit in tolerance.items():
+        assert fitted[name] < limit, (name, fitted, card)
+    assert card["pitch"] > tolerance["pitch"] and card["plane"] > tolerance["plane"], card
+
+
+def test_the_fitted_remus_file_is_the_builder_s_with_the_fitted_values(remus_fit):
+    """--out for REMUS: the builder's MJCF (its comments, its custom metadata) with the fitted values in the
+    fields that carry them: read back as a vehicle file, it starts where the fit ended."""
+    from auvmj.studies.identify import load_vehicle
+
+    xml = remus_fit["xml"]
+    assert xml.startswith("<!-- Written by `auvmj identify`") and "models/remus100/README.md" in xml
+    assert '<text name="auvmj_vehicle" data="remus100"' in xml.replace("'", '"')
+    path = remus_fit["dir"] / "fitted.xml"
+    path.write_text(xml)
+    again = load_vehicle(str(path)).nominal()
+    for p in remus_fit["result"].parameters:
+        assert again[p.name] == pytest.approx(p.value, rel=1e-9), p
 
 
 # --- (3) what cannot be identified, bad input, no convergence --------------------------------------
