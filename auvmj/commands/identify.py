@@ -17,14 +17,17 @@ HELP = (
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("data", metavar="DATA", help="the run: an auvmj run log (.mcap), another MCAP file with"
                         " --map, or a CSV file with a header (t_s, command_rad|_deg, pitch_rad|_deg, pitch_rate_rad_s|"
-                        "_deg_s, plane_angle_rad|_deg, disturbance_Nm)")
-    parser.add_argument("--vehicle", required=True, metavar="paper|PATH.xml",
-                        help="the vehicle to start from: paper (the model card's) or a vehicle file")
+                        "_deg_s, plane_angle_rad|_deg, disturbance_Nm; remus100 also depth_m, surge_velocity_m_s,"
+                        " heave_velocity_m_s)")
+    parser.add_argument("--vehicle", required=True, metavar="paper|remus100|PATH.xml",
+                        help="the vehicle to start from: paper or remus100 (their model cards') or a vehicle file")
     parser.add_argument("--mode", choices=("ideal", "realistic"), default="realistic",
                         help="servo model of --vehicle paper (default realistic: the servo is fitted too)")
     parser.add_argument("--fit", nargs="+", default=None, metavar="NAME",
                         help="the parameters to fit, as the model card names them (paper: BG D M_delta servo_lag"
-                             " servo_rate_limit servo_latency); default: all that the data excite")
+                             " servo_rate_limit servo_latency; remus100: 'M_q|q|' M_qdot Z_uud M_uw 'Z_w|w|' 'X_u|u|'"
+                             " servo_lag servo_rate_limit servo_latency); default: paper's five first, remus100's"
+                             " four first, those the data excite")
     parser.add_argument("--out", default=None, metavar="FILE.xml", help="write the calibrated vehicle file here")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     parser.add_argument("--report", default=None, metavar="DIR",
@@ -80,7 +83,8 @@ def _report_text(d: dict) -> str:
             lines.append(f"  the fitted file, linearised        b = {lin['b']:.6g}, a1 = {lin['a1']:.6g},"
                          f" a0 = {lin['a0']:.6g} (within {worst:.2g} of the above)")
     units = {"pitch": ("deg", 180 / math.pi), "pitch_rate": ("deg/s", 180 / math.pi),
-             "stern_plane_angle": ("deg", 180 / math.pi)}
+             "stern_plane_angle": ("deg", 180 / math.pi), "depth": ("m", 1.0), "surge_velocity": ("m/s", 1.0),
+             "heave_velocity": ("m/s", 1.0)}
 
     def rms(values: dict) -> str:
         return ", ".join(f"{n} {values[n] * units[n][1]:.3g} {units[n][0]}" for n in values)

@@ -477,7 +477,8 @@ class Vehicle:
 
 
 def load_vehicle(vehicle: str, mode: str = "realistic") -> Vehicle:
-    """``paper`` (its model card's file in ``mode``) or the path of a vehicle file."""
+    """``paper`` (its model card's file in ``mode``), ``remus100`` (the builder's, 1.5 m/s, 1 ms; realistic
+    only) or the path of a vehicle file of either kind."""
     import mujoco
 
     from auvmj.vehicle.linearise import MODE_TEXT
@@ -505,6 +506,8 @@ def load_vehicle(vehicle: str, mode: str = "realistic") -> Vehicle:
         )
     kind = next(k for k in VEHICLES.values() if k.model_name == (spec.modelname or name))
     if kind.free_hull:
+        if mode != "realistic":
+            raise InputError(f"--mode {mode}: the vehicle {label} ({kind.model_name}) has the realistic servo only")
         file_mode = "realistic"  # REMUS 100's files have the realistic servo only
     else:
         text_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXT, MODE_TEXT)
@@ -1509,7 +1512,8 @@ def _plots(ident: Identification, directory: Path) -> list[Path]:
             series.append((held, r[0], p[0], p0[0]))
     names = list(series[0][1].signal_mapping)
     units = {"pitch": ("deg", 180 / math.pi), "pitch_rate": ("deg/s", 180 / math.pi),
-             "stern_plane_angle": ("deg", 180 / math.pi)}
+             "stern_plane_angle": ("deg", 180 / math.pi), "depth": ("m", 1.0), "surge_velocity": ("m/s", 1.0),
+             "heave_velocity": ("m/s", 1.0)}
     out = []
     fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.4 * len(names)), sharex=True, squeeze=False)
     fig2, axes2 = plt.subplots(len(names), 1, figsize=(9, 2.0 * len(names)), sharex=True, squeeze=False)

@@ -448,7 +448,7 @@ def test_a_rate_limit_the_command_never_reaches(trial, series, capsys):
     (("--map", "pitch=/imu:pitch"), "has no topic '/imu'"),
     (("--map", "pitch"), "--map expects SIGNAL=/topic:field.path"),
     (("--map", "yaw=/auv/state:theta"), "unknown signal 'yaw'"),
-    (("--vehicle", "remus.txt"), "--vehicle must be one of paper or a vehicle file"),
+    (("--vehicle", "remus.txt"), "--vehicle must be one of paper, remus100 or a vehicle file"),
 ])
 def test_bad_input_is_one_line(trial, args, expected, capsys):
     base = ["identify", str(trial / "trial.mcap"), "--vehicle", "paper"]
