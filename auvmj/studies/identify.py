@@ -21,7 +21,7 @@ How (every step is ``mujoco.sysid``'s):
   data (so pitch and plane angle weigh alike whatever their units); the fit is
   :func:`mujoco.sysid.optimize` (MuJoCo's Gauss-Newton with box bounds) and the 95 % intervals
   :func:`mujoco.sysid.calculate_intervals` (from the Jacobian at the optimum and the residual's variance);
-- a parameter whose interval is wider than :data:`MAX_RELATIVE_INTERVAL` of its value (or infinite:
+- a parameter whose interval is wider than :data:`MAX_RELATIVE_INTERVAL` of its value or the file's, the larger (or infinite:
   the data do not move the fit at all, as a rate limit the command never reaches) is not identified:
   one the user named with ``fit`` is an :class:`UnidentifiableError`; a default one is put back to
   its nominal value, reported as such, and the others are fitted again without it;
@@ -1126,14 +1126,17 @@ def identify(
         wide = {}
         for n, half in zip(free, intervals):
             v = float(opt_params[n].value[0])
-            if not math.isfinite(half) or half > MAX_RELATIVE_INTERVAL * max(abs(v), 1e-12):
-                wide[n] = (v, half)
+            # against the larger of the value and the file's: a term the data put near 0 (a Munk moment the
+            # other simulator leaves out) is identified when its interval is narrow against what it was
+            size = max(abs(v), abs(float(nominal[n])), 1e-12)
+            if not math.isfinite(half) or half > MAX_RELATIVE_INTERVAL * size:
+                wide[n] = (v, size, half)
         if not wide:
             break
-        for n, (v, half) in wide.items():
-            what = ("the data do not move the fit at all" if not math.isfinite(half) or half > 1e6 * max(abs(v), 1e-12)
+        for n, (v, size, half) in wide.items():
+            what = ("the data do not move the fit at all" if not math.isfinite(half) or half > 1e6 * size
                     else f"its 95 % interval is +-{half:.3g} {vehicle.parameter(n).unit},"
-                         f" {half / max(abs(v), 1e-12):.0%} of {v:.4g}")
+                         f" {half / size:.0%} of {size:.4g}")
             reason = _not_excited_reason(n, record, vehicle) or what
             if explicit:
                 raise UnidentifiableError(n, f"cannot identify {n} ({vehicle.parameter(n).what}): {reason}")

@@ -292,7 +292,17 @@ def _errors(mj, ref):
 
 
 @pytest.fixture(scope="module")
-def remus_fit(tmp_path_factory):
+def remus_file(tmp_path_factory):
+    """The builder's REMUS 100 (the model card's terms) at 2 ms, as a vehicle file."""
+    from auvmj.vehicle import remus100 as R
+
+    path = tmp_path_factory.mktemp("remus") / "remus100_2ms.xml"
+    path.write_text(R.build_remus100(1.5, timestep=REMUS_TIMESTEP_S).xml)
+    return path
+
+
+@pytest.fixture(scope="module")
+def remus_fit(remus_file):
     """The reference's +-10 deg doublet (1 s + 1 s, 3.2 s logged at 100 Hz, sensor noise 0.02 deg, 0.1 deg/s,
     1 cm, 5 mm/s) identified from the builder's REMUS (the model card's terms), and the vehicle it gives."""
     from auvmj.studies.identify import fitted_xml, identify, load_vehicle
@@ -312,8 +322,7 @@ def remus_fit(tmp_path_factory):
         "pitch_rate": rows[:, 4] + rng.normal(0.0, math.radians(0.1), n), "plane_angle": rows[:, 7],
         "depth": rows[:, 5] + rng.normal(0.0, 0.01, n), "surge_velocity": rows[:, 2] + rng.normal(0.0, 0.005, n),
         "heave_velocity": rows[:, 3] + rng.normal(0.0, 0.005, n)})
-    start = tmp_path_factory.mktemp("remus") / "remus100_2ms.xml"
-    start.write_text(R.build_remus100(1.5, timestep=REMUS_TIMESTEP_S).xml)
+    start = remus_file
     vehicle = load_vehicle(str(start))
     nominal = vehicle.nominal()
     result = identify(record, vehicle, REMUS_FIT)
@@ -321,7 +330,7 @@ def remus_fit(tmp_path_factory):
             "truth": truth, "servo": design.servo, "dir": start.parent}
 
 
-def test_the_remus_terms_read_from_its_file_are_its_model_card_s():
+def test_the_remus_terms_read_from_its_file_are_its_model_card_s(remus_file):
     """Every term the table names, read back from the MJCF fields that carry it, is Prestero's (the card's),
     and written then read again it is the value written (each field's mapping, both ways)."""
     from auvmj.studies.identify import REMUS_PARAMETERS, load_vehicle
@@ -329,7 +338,7 @@ def test_the_remus_terms_read_from_its_file_are_its_model_card_s():
 
     card = {"M_q|q|": PRESTERO.M_qq, "Z_w|w|": PRESTERO.Z_ww, "X_u|u|": PRESTERO.X_uu, "M_qdot": PRESTERO.M_qdot,
             "Z_uud": PRESTERO.Z_uud, "M_uw": PRESTERO.M_uw}
-    vehicle = load_vehicle("remus100")
+    vehicle = load_vehicle(str(remus_file))  # the builder's file (at 2 ms: the terms do not depend on the step)
     nominal = vehicle.nominal()
     for name, value in card.items():
         assert nominal[name] == pytest.approx(value, rel=1e-9), name
