@@ -26,7 +26,15 @@ How (every step is ``mujoco.sysid``'s):
   one the user named with ``fit`` is an :class:`UnidentifiableError`; a default one is put back to
   its nominal value, reported as such, and the others are fitted again without it;
 - the last ``holdout_s`` seconds are not fitted: the same windows there, simulated with the fitted
-  and with the nominal vehicle, give the hold-out error.
+  and with the nominal vehicle, give the hold-out error;
+- the servo's latency (``servo_latency``, named with ``fit`` only) moves in whole physics steps, where the
+  fit has no gradient: an outer search over whole steps replays the command that many steps later and
+  refits the rest at each (:func:`_latency_search`); reported with its resolution and its profile-likelihood
+  95 % set.
+
+REMUS 100 (``remus100``, :data:`REMUS_PARAMETERS`): the hydrodynamic terms of its model card, each read from
+and written to the MJCF fields that carry it; free in surge and heave, its windows start from the logged
+depth and hull velocities too (:func:`_hull_state`), which are matched beside the pitch signals.
 
 The identified plant ``b / (s^2 + a1 s + a0)``: from the fitted parameters (b = M_delta / J,
 a1 = D / J, a0 = m g BG / J, J the pitch inertia about the hinge read from the compiled model, turned
