@@ -399,6 +399,19 @@ def test_the_fitted_remus_file_is_the_builder_s_with_the_fitted_values(remus_fit
         assert again[p.name] == pytest.approx(p.value, rel=1e-9), p
 
 
+def test_a_remus_log_without_depth_or_velocities_is_one_line(remus_file, trial, series, capsys):
+    """REMUS starts each window from the logged depth and hull velocities: data without them, one line; and it
+    has no ideal mode."""
+    t, s = series
+    _csv(trial / "pitch_only.csv", t, command_rad=s["command"], pitch_rad=s["pitch"])
+    code, _, err = cli(capsys, "identify", str(trial / "pitch_only.csv"), "--vehicle", str(remus_file))
+    line = one_error_line(err, "identify")
+    assert code == 2 and "has no depth, surge_velocity, heave_velocity signal" in line, line
+    code, _, err = cli(capsys, "identify", str(trial / "pitch_only.csv"), "--vehicle", str(remus_file), "--mode",
+                       "ideal")
+    assert code == 2 and "has the realistic servo only" in one_error_line(err, "identify")
+
+
 # --- (3) what cannot be identified, bad input, no convergence --------------------------------------
 
 
