@@ -43,7 +43,7 @@ from mujoco import rollout as mj_rollout
 from auvmj.sim import batch as batch_module
 from auvmj.sim.batch import FULL_PHYSICS, default_threads, run_batch
 from auvmj.sim.episode import EpisodeRunner
-from auvmj.sim.setup import EpisodeConfig
+from auvmj.sim.setup import EpisodeConfig, step_config
 from auvmj.vehicle.calibration import build_model
 from controllers import CONTROLLER_IDS, make
 
@@ -51,7 +51,7 @@ TARGETS = {"realistic_100hz": 1.1, "ideal_physics_rate": 1.4, "speedup_vs_loop":
 
 
 def configs(mode: str, n: int, duration: float) -> list[EpisodeConfig]:
-    return [EpisodeConfig(make(CONTROLLER_IDS[i % len(CONTROLLER_IDS)]), math.radians(1.0), duration_s=duration,
+    return [step_config(make(CONTROLLER_IDS[i % len(CONTROLLER_IDS)]), math.radians(1.0), duration_s=duration,
                           mode=mode) for i in range(n)]
 
 

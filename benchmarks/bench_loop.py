@@ -25,7 +25,7 @@ from pathlib import Path
 import mujoco
 
 from auvmj.sim.episode import EpisodeRunner
-from auvmj.sim.setup import EpisodeConfig
+from auvmj.sim.setup import step_config
 from auvmj.vehicle.calibration import build_model
 from controllers import make
 
@@ -51,7 +51,7 @@ def main() -> None:
         args.repeats, args.duration = 1, 0.2
 
     model = build_model(mode="realistic")
-    config = EpisodeConfig(make(args.controller), math.radians(1.0), duration_s=args.duration, mode="realistic")
+    config = step_config(make(args.controller), math.radians(1.0), duration_s=args.duration, mode="realistic")
     runner = EpisodeRunner(config, model=model)
     n_steps = int(round(args.duration / runner.physics_timestep_s))
     bare_model = mujoco.MjModel.from_xml_string(model.xml)

@@ -21,7 +21,7 @@ import time
 import tracemalloc
 
 from auvmj.sim.episode import MAX_PHYSICS_STEPS, MEMORY_BYTES_PER_STEP, EpisodeRunner
-from auvmj.sim.setup import EpisodeConfig
+from auvmj.sim.setup import step_config
 from auvmj.vehicle.calibration import build_model
 from controllers import make
 
@@ -36,7 +36,7 @@ def main() -> None:
         args.duration = 0.5
 
     model = build_model(mode=args.mode)
-    runner = EpisodeRunner(EpisodeConfig(make("pd_i"), math.radians(1.0), duration_s=args.duration, mode=args.mode),
+    runner = EpisodeRunner(step_config(make("pd_i"), math.radians(1.0), duration_s=args.duration, mode=args.mode),
                            model=model)
     steps = runner.timing.physics_steps
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux: KiB

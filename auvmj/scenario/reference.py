@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -78,6 +79,26 @@ class ReferenceSpec:
     rate_m_s: float | None = None
     hold_m: float | None = None
     file_values_m: tuple[float, ...] | None = field(default=None, compare=False, repr=False)
+    # A pitch step given in rad (Python: auvmj.sim.setup.step_config), held exactly as given, with
+    # amplitude_deg None: radians(degrees(x)) is not x for about 5 % of values, and a scenario given in
+    # degrees (TOML, --amplitude-deg) keeps its degrees, which it writes back as given.
+    amplitude_rad: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.amplitude_rad is not None and (self.amplitude_deg is not None or not self.is_step):
+            raise ValueError(f"a pitch step is given in amplitude_deg or in amplitude_rad, not both (got "
+                             f"amplitude_deg = {self.amplitude_deg!r}, amplitude_rad = {self.amplitude_rad!r}, kind "
+                             f"{self.kind!r}, quantity {self.quantity!r})")
+
+    @property
+    def step_rad(self) -> float:
+        """A pitch step's amplitude in rad: as given, or its degrees converted once (radians(amplitude_deg))."""
+        return self.amplitude_rad if self.amplitude_rad is not None else math.radians(self.amplitude_deg)
+
+    @property
+    def step_deg(self) -> float:
+        """A pitch step's amplitude in deg: as given, or its rad converted (what a TOML scenario can hold)."""
+        return self.amplitude_deg if self.amplitude_deg is not None else math.degrees(self.amplitude_rad)
 
     @property
     def is_step(self) -> bool:
@@ -89,8 +110,12 @@ class ReferenceSpec:
         return self.quantity == "depth"
 
     def keys(self) -> dict[str, Any]:
+        """The TOML keys of the reference (a step given in rad as its nearest degrees: TOML holds degrees)."""
         quantity = {"quantity": "depth"} if self.is_depth else {}  # a pitch reference is written as before
-        return {"kind": self.kind, **quantity, **{k: getattr(self, k) for k in reference_keys(self.quantity, self.kind)}}
+        keys = {k: getattr(self, k) for k in reference_keys(self.quantity, self.kind)}
+        if self.amplitude_rad is not None:
+            keys["amplitude_deg"] = self.step_deg
+        return {"kind": self.kind, **quantity, **keys}
 
 
 
@@ -133,6 +158,9 @@ def parse_reference(data: Any, source: str, base: ReferenceSpec, base_dir: Path 
     values = dict((DEPTH_REFERENCE_DEFAULTS if quantity == "depth" else REFERENCE_DEFAULTS)[kind])
     if kind == base.kind and quantity == base.quantity:
         values.update({k: getattr(base, k) for k in allowed if getattr(base, k) is not None})
+        if base.amplitude_rad is not None and "amplitude_deg" not in table:  # a step given in rad stays so
+            del values["amplitude_deg"]
+            values["amplitude_rad"] = base.amplitude_rad
     for key, value in table.items():
         if key not in allowed:
             if key in REFERENCE_CHECKS:
@@ -145,7 +173,7 @@ def parse_reference(data: Any, source: str, base: ReferenceSpec, base_dir: Path 
             values[key] = check(value)
         except Invalid as exc:
             raise failure(source, f"reference.{key}", value, f"{exc} ({unit})") from None
-    missing = [k for k in allowed if k not in values]
+    missing = [k for k in allowed if k not in values and not (k == "amplitude_deg" and "amplitude_rad" in values)]
     if missing:
         raise InputError(f"{source}: reference.{missing[0]} is required for a {kind!r} reference")
     unit = "m" if quantity == "depth" else "deg"
@@ -168,7 +196,8 @@ def parse_reference(data: Any, source: str, base: ReferenceSpec, base_dir: Path 
         column = "depth_m" if quantity == "depth" else "theta_ref_deg"
         extra["file_times_s"], extra[f"file_values_{unit}"] = read_reference_csv(values["path"], source, column)
     blank = {k: None for k in ("amplitude_deg", "time_s", "times_s", "values_deg", "rate_deg_s", "start_s",
-                                "hold_deg", "period_s", "path", "amplitude_m", "values_m", "rate_m_s", "hold_m")}
+                                "hold_deg", "period_s", "path", "amplitude_m", "values_m", "rate_m_s", "hold_m",
+                                "amplitude_rad")}
     return ReferenceSpec(kind=kind, quantity=quantity, **{**blank, **values}, **extra)
 
 

@@ -1,8 +1,8 @@
 """N closed-loop episodes at once: physics in C by ``mujoco.rollout``, controllers in one numpy update.
 
 The batched twin of :class:`auvmj.sim.episode.EpisodeRunner`, with the same names for the same
-things: an episode is an :class:`~auvmj.sim.episode.EpisodeConfig` (controller, amplitude, step
-time, duration, mode, control rate, anti-windup) on its mode's calibrated model or its own; the
+things: an episode is an :class:`~auvmj.sim.episode.EpisodeConfig` (a controller and its scenario: the
+step, duration, mode, control rate, anti-windup, ...) on its scenario's model or its own; the
 controller runs every ``substeps`` physics steps with a zero-order hold; the result of each episode
 is an :class:`~auvmj.sim.episode.Episode` with the same physics-rate ``signals``, the same
 ``metrics`` (:func:`auvmj.linear.metrics.signal_metrics`) and the same ``saturated`` flag.
@@ -209,7 +209,7 @@ def _prepare(configs: Sequence[EpisodeConfig], models) -> list[_Prepared]:
         if model is None:
             s = config.scenario
             # a scenario's [plant] and [servo]; one model per distinct one
-            key = config.mode if s is None else (s.vehicle, s.cruise_speed_m_s, config.mode, s.plant, s.servo)
+            key = (s.vehicle, s.cruise_speed_m_s, config.mode, s.plant, s.servo)
             if key not in default_models:
                 default_models[key] = model_for(config)
             model = default_models[key]
@@ -236,7 +236,7 @@ def _prepare(configs: Sequence[EpisodeConfig], models) -> list[_Prepared]:
                                                   anti_windup=config.anti_windup)
         dc = discretised[key]
         task = None
-        if config.scenario is not None:
+        if not config.paper_question:
             task = PitchStep(config.amplitude_rad, step_time_s=config.step_time_s, duration_s=config.duration_s,
                              control_period_s=n * dt, **conditions(config, model))
         out.append(_Prepared(i, config, model, m, dt, rate, n, control_steps, dc, task))

@@ -9,7 +9,6 @@ every physics step is recorded for the metrics, which use the same definitions a
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import hashlib
 import json
 import math
@@ -43,7 +42,7 @@ from auvmj.sim.environment import (
     substeps,
 )
 from auvmj.sim.physics import HINGE_JOINT, PITCH_JOINT, RECORD_FIELDS, Recorder
-from auvmj.sim.setup import EpisodeConfig, conditions, fingerprints, model_for
+from auvmj.sim.setup import EpisodeConfig, conditions, fingerprints, model_for, vehicle_model
 from auvmj.sim.task import PitchStep, check_step
 from controllers import Controller, is_python_law
 from controllers.discrete import DISCRETISATION, DiscreteController
@@ -150,7 +149,9 @@ def log_geometry(vehicle, m: mujoco.MjModel) -> LogGeometry:
 
 def _run_metadata(config: EpisodeConfig, controller: Controller, rate: float, dt: float, model) -> dict:
     xml = model.xml.encode()
-    inputs = fingerprints(config.scenario) if config.scenario is not None else {}
+    s = config.scenario
+    described = not config.paper_question  # the paper's question: its auvmj.run record says it all
+    inputs = fingerprints(s) if described else {}
     return {
         "auvmj.run": {
             "controller": controller.id,
@@ -167,9 +168,7 @@ def _run_metadata(config: EpisodeConfig, controller: Controller, rate: float, dt
             "metrics_u": "delta_cmd",
             "settling_band": repr(SETTLING_BAND),
             # "depth step" etc. for depth keeping: the log's pitch signals are not the depth response
-            "reference_kind": ("step" if config.scenario is None else
-                               f"depth {config.scenario.reference.kind}" if config.scenario.reference.is_depth
-                               else config.scenario.reference.kind),
+            "reference_kind": f"depth {s.reference.kind}" if s.reference.is_depth else s.reference.kind,
             "transient_s": repr(float(config.transient_s)),
             "deflection_limit_rad": repr(float(model.deflection_limit_rad)),
             "rate_limit_rad_s": repr(float(model.vehicle.servo.rate_limit_rad_s)) if config.mode == "realistic"
@@ -177,7 +176,7 @@ def _run_metadata(config: EpisodeConfig, controller: Controller, rate: float, dt
             # the paper's vehicle is the default and its logs stay as they were; another is named
             **({"vehicle": model.name} if getattr(model, "name", None) is not None else {}),
         },
-        **({"auvmj.scenario": {"toml": config.scenario.to_toml()}} if config.scenario is not None else {}),
+        **({"auvmj.scenario": {"toml": s.to_toml()}} if described else {}),
         # the files the scenario read, by content: a run repeated from the log refuses one that changed
         **({"auvmj.inputs": inputs} if inputs else {}),
         "auvmj.model": {
@@ -205,14 +204,14 @@ def check_episode(config: EpisodeConfig, model) -> Timing:
     dt = float(model.timestep)
     rate = config.control_rate_hz or default_control_rate_hz(config.mode, dt)
     timing = control_timing(config.duration_s, rate, dt, max_physics_steps=MAX_PHYSICS_STEPS)
-    ref = config.scenario.reference if config.scenario is not None else None
-    if ref is not None and ref.kind == "sine" and ref.period_s * rate < MIN_SAMPLES_PER_PERIOD:
+    ref = config.scenario.reference
+    if ref.kind == "sine" and ref.period_s * rate < MIN_SAMPLES_PER_PERIOD:
         # a sine at or above the control rate's reach aliases (period_s = 0.001 is 0 at every sample)
         raise InputError(
             f"reference.period_s = {ref.period_s!r} s is {ref.period_s * rate:.3g} control periods at the control rate "
             f"{rate:g} Hz: a sine needs at least {MIN_SAMPLES_PER_PERIOD} samples per period to be tracked (a longer "
             "period, or a faster control rate)")
-    if config.scenario is None or config.scenario.reference.is_step:  # another reference: checked in the scenario
+    if ref.is_step:  # another reference: checked in the scenario
         check_step(config.amplitude_rad, config.step_time_s, config.duration_s)
         check_step_amplitude(config.amplitude_rad, Field("amplitude_rad"))  # the run's metrics
     if is_python_law(config.controller):
@@ -252,8 +251,6 @@ class EpisodeRunner:
     """
 
     def __init__(self, config: EpisodeConfig, *, model=None) -> None:
-        if config.scenario is not None and config.scenario.mode != config.mode:
-            raise InputError(f"EpisodeConfig.mode {config.mode!r} is not its scenario's mode {config.scenario.mode!r}")
         self.config = config
         self.model = model_for(config, model)  # a scenario's [plant] and [servo]
         self.timing = check_episode(config, self.model)
@@ -278,7 +275,7 @@ class EpisodeRunner:
                                                  anti_windup=config.anti_windup)
         self.depth_loop = None
         s = config.scenario
-        if s is not None and s.reference.is_depth:  # depth keeping: the outer loop around the pitch controller
+        if s.reference.is_depth:  # depth keeping: the outer loop around the pitch controller
             from controllers.depth import DepthLoop
 
             if not self.env.physics.has_depth:
@@ -399,7 +396,7 @@ class EpisodeRunner:
             if depth_loop is not None:  # the outer loop's pitch command, held over each control period
                 held = np.minimum(np.arange(signals["t"].size) // self.substeps, k)
                 reference = observed["theta_ref"][held]
-            if config.scenario is not None:  # a plain step keeps only the recorder's signals (memory)
+            if not config.paper_question:  # the paper's question keeps only the recorder's signals (memory)
                 moments = task.disturbance
                 held = signals["t"].size - 1
                 signals["theta_ref"] = reference
@@ -458,7 +455,8 @@ def write_episode_log(episode: Episode, path: str | Path, *, model=None, overwri
     """
     path = check_log_path(path, overwrite=overwrite)
     config = episode.config
-    model = model_for(dataclasses.replace(config, scenario=None), model)
+    if model is None:  # the calibrated paper vehicle in the episode's mode
+        model = vehicle_model(mode=config.mode)
     s = episode.signals
     missing = [name for name in RECORD_FIELDS if name not in s]
     if missing:

@@ -4,8 +4,9 @@ The controller receives the reference sampled on the control grid (t_k = k / con
 the period); the tracking metrics use it at the physics timestep. Kinds (angles in deg in the
 scenario, rad here):
 
-- ``step``: 0 before ``time_s``, ``amplitude_deg`` from it on (``t >= time_s - 1e-12``, as the step task
-  has always compared it, so a sample that lands on the step time by accumulation counts as after it);
+- ``step``: 0 before ``time_s``, ``amplitude_deg`` (or ``amplitude_rad``, exactly) from it on
+  (``t >= time_s - 1e-12``, as the step task has always compared it, so a sample that lands on the step
+  time by accumulation counts as after it);
 - ``steps``: 0 before ``times_s[0]``, then ``values_deg[i]`` from ``times_s[i]`` on;
 - ``ramp``: 0 before ``start_s``, then ``rate_deg_s (t - start_s)`` until it reaches ``hold_deg``, held;
 - ``sine``: ``amplitude_deg sin(2 pi t / period_s)``;
@@ -31,6 +32,8 @@ def evaluate(spec: ReferenceSpec, t) -> np.ndarray:
     if spec.is_depth:
         return _evaluate_depth(spec, t)
     kind = spec.kind
+    if kind == "step" and spec.amplitude_rad is not None:  # a step given in rad: exactly its value
+        return np.where(t >= spec.time_s - STEP_TOLERANCE_S, spec.amplitude_rad, 0.0)
     if kind == "step":
         deg = np.where(t >= spec.time_s - STEP_TOLERANCE_S, spec.amplitude_deg, 0.0)
     elif kind == "steps":

@@ -11,11 +11,12 @@ nothing of the engine; what its keys mean to the engine (a reference's largest v
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
 from auvmj.errors import InputError
-from auvmj.scenario import DEFAULT_SCENARIO, Scenario
+from auvmj.scenario import DEFAULT_SCENARIO, ControllerSpec, ReferenceSpec, Scenario
 from auvmj.sim.environment import control_timing, default_control_rate_hz
 from controllers import Controller
 
@@ -24,29 +25,64 @@ DEFAULT_DURATION_S = 15.0
 
 @dataclass(frozen=True)
 class EpisodeConfig:
+    """One run: a controller, the scenario it faces (everything else: reference, duration, mode, control
+    rate, anti-windup, plant, servo, disturbance, sensors, initial state, seed, transient) and whether
+    a controller whose linear loop is unstable may run anyway (to watch it diverge). Made by
+    :func:`episode_config` (a scenario of its own) or :func:`step_config` (the paper's question)."""
+
     controller: Controller
-    amplitude_rad: float
-    duration_s: float = DEFAULT_DURATION_S
-    step_time_s: float = 0.0
-    mode: str = "ideal"
-    control_rate_hz: float | None = None  # None: physics rate in ideal mode, 100 Hz in realistic
-    anti_windup: bool = True
-    allow_unstable: bool = False  # run a controller whose linear loop is unstable (to watch it diverge)
-    # What else the run faces (auvmj.scenario.Scenario: reference, disturbance, sensors, initial
-    # state, seed, transient; plant and servo through the model it builds). None: a step from trim
-    # with perfect sensors, the paper's question (step_config). episode_config(scenario) fills the
-    # fields above from it; for a reference other than a step, amplitude_rad is its largest |value|
-    # (the holdability check) and step_time_s is 0.
-    scenario: Scenario | None = None
+    scenario: Scenario = DEFAULT_SCENARIO
+    allow_unstable: bool = False
 
     def __post_init__(self) -> None:
         from auvmj.vehicle.calibration import check_mode
 
-        check_mode(self.mode)  # checked once, where a run is described
+        if not isinstance(self.scenario, Scenario):
+            raise TypeError(f"EpisodeConfig(controller, scenario, allow_unstable): scenario must be an "
+                            f"auvmj.scenario.Scenario, got {self.scenario!r}; a step of amplitude_rad is "
+                            "auvmj.sim.setup.step_config(controller, amplitude_rad, ...)")
+        check_mode(self.scenario.mode)  # checked once, where a run is described
+
+    # What the engine reads of the scenario, derived from it (one description, no copies to disagree).
+    @functools.cached_property
+    def _step(self) -> tuple[float, float]:
+        return step_of(self.scenario)
+
+    @property
+    def amplitude_rad(self) -> float:
+        """The step (rad), exactly as given; for another reference its largest |value| (the holdability check)."""
+        return self._step[0]
+
+    @property
+    def step_time_s(self) -> float:
+        """The time of the step (s); 0 for another reference."""
+        return self._step[1]
+
+    @property
+    def duration_s(self) -> float:
+        return self.scenario.duration_s
+
+    @property
+    def mode(self) -> str:
+        return self.scenario.mode
+
+    @property
+    def control_rate_hz(self) -> float | None:
+        """None: the physics rate in ideal mode, 100 Hz in realistic."""
+        return self.scenario.control_rate_hz
+
+    @property
+    def anti_windup(self) -> bool:
+        return self.scenario.controller.anti_windup
 
     @property
     def transient_s(self) -> float:
-        return (self.scenario or DEFAULT_SCENARIO).transient_s
+        return self.scenario.transient_s
+
+    @functools.cached_property
+    def paper_question(self) -> bool:
+        """Whether the scenario is the paper's question as :func:`step_config` poses it (:func:`is_paper_question`)."""
+        return is_paper_question(self.scenario)
 
 
 def step_of(s: Scenario) -> tuple[float, float]:
@@ -54,7 +90,7 @@ def step_of(s: Scenario) -> tuple[float, float]:
     largest |value| (rad, the holdability check) and 0 s."""
     ref = s.reference
     if ref.is_step:
-        return math.radians(ref.amplitude_deg), ref.time_s
+        return ref.step_rad, ref.time_s
     if ref.is_depth:  # the outer loop asks for at most its pitch limit
         return math.radians(s.depth_loop.pitch_limit_deg), 0.0
     from auvmj.sim.reference import largest_value_rad
@@ -65,24 +101,43 @@ def step_of(s: Scenario) -> tuple[float, float]:
 def episode_config(s: Scenario, *, controller: Controller | None = None, allow_unstable: bool = False) -> EpisodeConfig:
     """The episode of scenario ``s``: its [controller] (or ``controller``, which keeps the scenario's
     anti-windup), its step or reference, duration, mode and control rate."""
-    amplitude, step_time = step_of(s)
-    return EpisodeConfig(
-        controller if controller is not None else s.controller.make(),
-        amplitude,
-        duration_s=s.duration_s,
-        step_time_s=step_time,
-        mode=s.mode,
-        control_rate_hz=s.control_rate_hz,
-        anti_windup=s.controller.anti_windup,
-        allow_unstable=allow_unstable,
-        scenario=s,
-    )
+    return EpisodeConfig(controller if controller is not None else s.controller.make(), s, allow_unstable)
 
 
-def step_config(controller: Controller, amplitude_rad: float, **fields) -> EpisodeConfig:
-    """The paper's question: ``controller`` against a step of ``amplitude_rad`` from trim with perfect
-    sensors (``fields``: duration_s, step_time_s, mode, control_rate_hz, anti_windup, allow_unstable)."""
-    return EpisodeConfig(controller, amplitude_rad, **fields)
+def step_config(controller: Controller, amplitude_rad: float, *, duration_s: float = DEFAULT_DURATION_S,
+                step_time_s: float = 0.0, mode: str = "ideal", control_rate_hz: float | None = None,
+                anti_windup: bool = True, allow_unstable: bool = False) -> EpisodeConfig:
+    """The paper's question: ``controller`` against a step of ``amplitude_rad`` (held exactly as given) at
+    ``step_time_s`` from trim with perfect sensors, on the paper's vehicle: the default scenario with
+    that step, ``duration_s``, ``mode``, ``control_rate_hz`` (None: the physics rate in ideal mode,
+    100 Hz in realistic) and ``anti_windup``. Checked where it runs (errors name these keywords)."""
+    s = step_scenario(amplitude_rad, duration_s=duration_s, step_time_s=step_time_s, mode=mode,
+                      control_rate_hz=control_rate_hz, anti_windup=anti_windup)
+    return EpisodeConfig(controller, s, allow_unstable)
+
+
+def step_scenario(amplitude_rad: float, *, duration_s: float = DEFAULT_DURATION_S, step_time_s: float = 0.0,
+                  mode: str = "ideal", control_rate_hz: float | None = None, anti_windup: bool = True) -> Scenario:
+    """The scenario of :func:`step_config`: the default one with a step of ``amplitude_rad`` (held exactly as
+    given) and the other keywords (a study's attribution runs are ``dataclasses.replace`` of it)."""
+    reference = ReferenceSpec(kind="step", amplitude_deg=None, amplitude_rad=amplitude_rad, time_s=step_time_s)
+    return dataclasses.replace(DEFAULT_SCENARIO, reference=reference, duration_s=duration_s, mode=mode,
+                               control_rate_hz=control_rate_hz, controller=ControllerSpec(anti_windup=anti_windup))
+
+
+def is_paper_question(s: Scenario) -> bool:
+    """Whether ``s`` is the paper's question as :func:`step_config` poses it: a pitch step given in rad from
+    trim, perfect sensors, no disturbance, the paper's vehicle calibrated to the default [plant] and
+    [servo]; only its step, duration, mode, control rate and anti-windup its own. Its run is what it was
+    before scenarios existed: its log holds no scenario record (its ``auvmj.run`` record says it all, the
+    step in rad exactly, which a TOML scenario in degrees cannot), and it keeps the recorder's signals
+    only. A scenario from TOML or flags (its step in degrees) is never one."""
+    if s.reference.amplitude_rad is None:
+        return False
+    d = DEFAULT_SCENARIO
+    return dataclasses.replace(s, reference=d.reference, duration_s=d.duration_s, mode=d.mode,
+                               control_rate_hz=d.control_rate_hz,
+                               controller=ControllerSpec(anti_windup=d.controller.anti_windup)) == d
 
 
 def plant_of(s: Scenario):
@@ -124,20 +179,17 @@ def build_model(s: Scenario):
 
 
 def model_for(config: EpisodeConfig, model=None):
-    """``model`` if given, else the one ``config`` runs on: its scenario's, or the calibrated paper vehicle."""
+    """``model`` if given, else the one ``config`` runs on: its scenario's (for the paper's question, the
+    calibrated paper vehicle in its mode)."""
     if model is not None:
         return model
-    if config.scenario is not None:
-        return build_model(config.scenario)
-    from auvmj.vehicle.calibration import build_model as calibrated
-
-    return calibrated(mode=config.mode)
+    return build_model(config.scenario)
 
 
 def conditions(config: EpisodeConfig, model) -> dict | None:
     """The task's scenario keywords (reference, sensors, seed, initial state, disturbance sequence);
-    None for the paper's question."""
-    if config.scenario is None:
+    None for the paper's question (the task's defaults: the same task)."""
+    if config.paper_question:
         return None
     dt = model.timestep
     rate = config.control_rate_hz or default_control_rate_hz(config.mode, dt)

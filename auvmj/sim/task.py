@@ -89,11 +89,9 @@ class PitchStep(dm_control_rl.Task):
             check_step(amplitude_rad, step_time_s, duration_s)
             from auvmj.scenario import ReferenceSpec
 
-            reference = ReferenceSpec(kind="step", amplitude_deg=math.degrees(amplitude_rad), time_s=float(step_time_s))
             # the step itself in rad, not a round trip through degrees
-            self._step_rad = float(amplitude_rad)
-        else:
-            self._step_rad = None
+            reference = ReferenceSpec(kind="step", amplitude_deg=None, amplitude_rad=float(amplitude_rad),
+                                      time_s=float(step_time_s))
         if control_period_s <= 0.0:
             raise InputError(f"control_period_s must be > 0, got {control_period_s!r}")
         self.amplitude_rad = float(amplitude_rad)
@@ -124,8 +122,6 @@ class PitchStep(dm_control_rl.Task):
         """theta_ref (rad) at the times ``t`` (s)."""
         from auvmj.sim.reference import evaluate
 
-        if self._step_rad is not None:  # exactly the step in rad
-            return np.where(np.asarray(t, dtype=float) >= self.step_time_s - 1e-12, self._step_rad, 0.0)
         if self.reference_spec.is_depth:  # the pitch reference is the outer loop's, not the task's
             return np.zeros(np.shape(t))
         return evaluate(self.reference_spec, t)

@@ -11,6 +11,7 @@ limit (the rest). Each realistic row also has that prediction (``predicted``) be
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -25,7 +26,7 @@ from auvmj.report import cell
 from auvmj.sim.engines import DEFAULT_ENGINE, check_engine, run_episodes
 from auvmj.sim.environment import REALISTIC_CONTROL_RATE_HZ
 from auvmj.sim.episode import Episode, check_episode
-from auvmj.sim.setup import DEFAULT_DURATION_S, EpisodeConfig
+from auvmj.sim.setup import DEFAULT_DURATION_S, EpisodeConfig, step_config, step_scenario
 from auvmj.vehicle.calibration import MODES, check_mode
 from controllers import CONTROLLER_IDS, Controller, make
 
@@ -224,17 +225,17 @@ def run_fidelity(
     log_dir = None if log_dir is None else Path(log_dir)
     for mode in modes:
         for c in controllers:
-            runs[mode, c.id] = EpisodeConfig(c, amplitude_rad, duration_s=duration_s, mode=mode,
-                                             control_rate_hz=rate[mode])
+            runs[mode, c.id] = step_config(c, amplitude_rad, duration_s=duration_s, mode=mode,
+                                           control_rate_hz=rate[mode])
             logs[mode, c.id] = None if log_dir is None else log_dir / f"{c.id}_{mode}.mcap"
     if attribute and "realistic" in modes:
         physics_rate = 1.0 / models["realistic"].timestep
-        for c in controllers:
-            runs.setdefault(("ideal", c.id), EpisodeConfig(c, amplitude_rad, duration_s=duration_s, mode="ideal"))
-            runs["sampling", c.id] = EpisodeConfig(c, amplitude_rad, duration_s=duration_s, mode="ideal",
-                                                   control_rate_hz=realistic_rate_hz)
-            runs["servo", c.id] = EpisodeConfig(c, amplitude_rad, duration_s=duration_s, mode="realistic",
-                                                control_rate_hz=physics_rate)
+        ideal = step_scenario(amplitude_rad, duration_s=duration_s, mode="ideal")
+        for c in controllers:  # the ideal run, then one change at a time: the control rate, the servo
+            runs.setdefault(("ideal", c.id), EpisodeConfig(c, ideal))
+            runs["sampling", c.id] = EpisodeConfig(c, dataclasses.replace(ideal, control_rate_hz=realistic_rate_hz))
+            runs["servo", c.id] = EpisodeConfig(c, dataclasses.replace(ideal, mode="realistic",
+                                                                       control_rate_hz=physics_rate))
     keys = list(runs)
     for k in keys:  # every episode, before the first runs or a directory is made
         check_episode(runs[k], models[runs[k].mode])
@@ -354,8 +355,8 @@ def run_vehicle_fidelity(
     for c in (make(c) if isinstance(c, str) else c for c in controller_ids):
         first.setdefault(c.id, c)
     controllers = list(first.values())
-    configs = [EpisodeConfig(c, amplitude_rad, duration_s=duration_s, mode="realistic",
-                             control_rate_hz=realistic_rate_hz) for c in controllers]
+    configs = [step_config(c, amplitude_rad, duration_s=duration_s, mode="realistic",
+                           control_rate_hz=realistic_rate_hz) for c in controllers]
     for config in configs:  # every episode, before the first runs or a directory is made
         check_episode(config, model)
     linear_of = {c.id: close_loop(model.plant, c).metrics(amplitude=amplitude_rad) for c in controllers}

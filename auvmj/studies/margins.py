@@ -164,7 +164,7 @@ def measure_loop(controllers: Sequence, mode: str, model, omegas: Sequence[np.nd
 
     from auvmj.sim.batch import run_batch
     from auvmj.sim.physics import ACTUATOR
-    from auvmj.sim.setup import EpisodeConfig
+    from auvmj.sim.setup import step_config
 
     if not (math.isfinite(amplitude_rad) and MIN_INJECTION_RAD <= amplitude_rad < model.deflection_limit_rad):
         raise InputError(f"injection amplitude must be in [{MIN_INJECTION_RAD:g}, {model.deflection_limit_rad:g}) rad "
@@ -183,8 +183,8 @@ def measure_loop(controllers: Sequence, mode: str, model, omegas: Sequence[np.nd
             total = skip + fit
             # The step comes after the samples used (k < total), so the reference stays 0 over them;
             # a few steps after it keep the step metrics computable.
-            configs.append(EpisodeConfig(c, 1e-6, duration_s=(total + 4) * period,
-                                         step_time_s=(total + 1) * period, mode=mode))
+            configs.append(step_config(c, 1e-6, duration_s=(total + 4) * period,
+                                       step_time_s=(total + 1) * period, mode=mode))
             plan.append((skip, fit))
             w_all.append(w)
     w_arr = np.array(w_all)

@@ -19,7 +19,7 @@ from auvmj.linear.metrics import StepMetrics
 from auvmj.report import cell
 from auvmj.sim.engines import DEFAULT_ENGINE, check_engine, run_episodes
 from auvmj.sim.episode import SaturationWarning, check_episode
-from auvmj.sim.setup import DEFAULT_DURATION_S, EpisodeConfig
+from auvmj.sim.setup import DEFAULT_DURATION_S, step_config
 from auvmj.studies.fidelity import COMPARED, metric_deltas
 from controllers import Controller
 
@@ -72,7 +72,7 @@ def amplitude_sweep(
         raise InputError("give at least one amplitude")
     model = vehicle_model(vehicle, cruise_speed_m_s, mode)
     largest = largest_holdable_pitch_rad(model)
-    configs = [EpisodeConfig(controller, a, duration_s=duration_s, mode=mode, anti_windup=anti_windup)
+    configs = [step_config(controller, a, duration_s=duration_s, mode=mode, anti_windup=anti_windup)
                for a in amplitudes_rad]
     for config in configs:  # every step before the first run
         check_episode(config, model)

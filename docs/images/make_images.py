@@ -54,10 +54,11 @@ def render_run(out: Path, pitch_gain: float = 4.0, width: int = 480, height: int
     import mujoco
     import numpy as np
 
-    from auvmj.sim.episode import EpisodeConfig, run_episode
+    from auvmj.sim.episode import run_episode
+    from auvmj.sim.setup import step_config
     from controllers import make
 
-    episode = run_episode(EpisodeConfig(make("i_1st"), math.radians(2.5), step_time_s=1.0, duration_s=15.0,
+    episode = run_episode(step_config(make("i_1st"), math.radians(2.5), step_time_s=1.0, duration_s=15.0,
                                         mode="realistic"))
     t, theta, delta = (np.asarray(episode.signals[k]) for k in ("t", "theta", "delta"))
     model = mujoco.MjModel.from_xml_path(str(SCENE))

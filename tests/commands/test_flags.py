@@ -274,10 +274,10 @@ def test_sweep_checks_every_amplitude_before_the_first_run(capsys):
 
 def test_run_reports_progress_and_keeps_only_the_signals():
     from auvmj.sim.episode import EpisodeRunner
-    from auvmj.sim.setup import EpisodeConfig
+    from auvmj.sim.setup import step_config
     from auvmj.vehicle.calibration import build_model
 
-    runner = EpisodeRunner(EpisodeConfig(make("i_1st"), math.radians(1.0), duration_s=10.0, mode="realistic"),
+    runner = EpisodeRunner(step_config(make("i_1st"), math.radians(1.0), duration_s=10.0, mode="realistic"),
                            model=build_model(mode="realistic"))
     seen = []
     episode = runner.run(progress=seen.append)

@@ -18,7 +18,7 @@ from auvmj.linear.closed_loop import close_loop
 from auvmj.linear.loop import frequency_response, linear_margins
 from auvmj.linear.vehicle_loop import predicted_metrics
 from auvmj.sim.environment import substeps
-from auvmj.sim.setup import EpisodeConfig, vehicle_model
+from auvmj.sim.setup import step_config, vehicle_model
 from controllers import make, resolve
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -131,7 +131,7 @@ def test_the_physical_tuning_flies_remus_and_judges_candidates_on_its_own_linear
                                   constraints=Constraints(min_phase_margin_deg=30.0))
     ok, unstable = objective.evaluate([lead, make("i_pd")])
     assert unstable.status == "unstable"  # the paper's gains: not run
-    alone = run_episode(EpisodeConfig(lead, STEP, duration_s=3.0, mode="realistic"), model=remus)
+    alone = run_episode(step_config(lead, STEP, duration_s=3.0, mode="realistic"), model=remus)
     assert ok.itae == pytest.approx(alone.metrics.itae, rel=1e-12)
     from auvmj.studies.margins import mode_loop
 

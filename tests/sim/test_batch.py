@@ -19,7 +19,7 @@ from auvmj.errors import InputError, PhysicsError
 from auvmj.runlog.read import read_run_log
 from auvmj.sim.batch import run_batch
 from auvmj.sim.episode import SaturationWarning, run_episode, write_episode_log
-from auvmj.sim.setup import EpisodeConfig
+from auvmj.sim.setup import step_config
 from controllers import CONTROLLER_IDS, make
 from controllers.bank import DiscreteControllerBank
 from controllers.discrete import DiscreteController
@@ -61,8 +61,8 @@ def _loop_configs():
     configs = []
     for mode in ("ideal", "realistic"):
         for cid in CONTROLLER_IDS:
-            configs.append(EpisodeConfig(make(cid), ONE_DEG, duration_s=8.0, mode=mode))
-            configs.append(EpisodeConfig(make(cid), THREE_DEG, duration_s=10.0, step_time_s=0.5, mode=mode))
+            configs.append(step_config(make(cid), ONE_DEG, duration_s=8.0, mode=mode))
+            configs.append(step_config(make(cid), THREE_DEG, duration_s=10.0, step_time_s=0.5, mode=mode))
     return configs
 
 
@@ -113,7 +113,7 @@ def test_rollout_carries_everything_even_with_the_plane_on_its_end_stop(loop_and
 
 
 def test_logs_from_batch_signals_equal_the_loops_logs(tmp_path, realistic):
-    config = EpisodeConfig(make("i_1st"), ONE_DEG, duration_s=3.0, step_time_s=0.25, mode="realistic")
+    config = step_config(make("i_1st"), ONE_DEG, duration_s=3.0, step_time_s=0.25, mode="realistic")
     loop = run_episode(config, model=realistic, log_path=tmp_path / "loop.mcap")
     batched = run_batch([config], models=realistic).episode(0)
     written = write_episode_log(batched, tmp_path / "batch.mcap", model=realistic)
@@ -133,11 +133,11 @@ def test_mixed_batch_equals_each_episode_alone(ideal, realistic):
     """Mixed controllers, gains, rates, durations, step times and modes in one batch; one thread or two;
     split into sub-batches by a small memory bound: each result equals that episode run alone."""
     configs = [
-        EpisodeConfig(make("pd_i", K_d=0.5), ONE_DEG, duration_s=2.0, mode="ideal"),
-        EpisodeConfig(make("i_2nd"), -ONE_DEG, duration_s=1.5, step_time_s=0.3, mode="realistic"),
-        EpisodeConfig(make("pd"), 2 * ONE_DEG, duration_s=2.5, mode="ideal", control_rate_hz=50.0),
-        EpisodeConfig(make("i_pd"), ONE_DEG, duration_s=1.0, mode="realistic", anti_windup=False),
-        EpisodeConfig(make("i_1st"), THREE_DEG, duration_s=2.0, mode="ideal"),
+        step_config(make("pd_i", K_d=0.5), ONE_DEG, duration_s=2.0, mode="ideal"),
+        step_config(make("i_2nd"), -ONE_DEG, duration_s=1.5, step_time_s=0.3, mode="realistic"),
+        step_config(make("pd"), 2 * ONE_DEG, duration_s=2.5, mode="ideal", control_rate_hz=50.0),
+        step_config(make("i_pd"), ONE_DEG, duration_s=1.0, mode="realistic", anti_windup=False),
+        step_config(make("i_1st"), THREE_DEG, duration_s=2.0, mode="ideal"),
     ]
     models = [ideal if c.mode == "ideal" else realistic for c in configs]
     together = run_batch(configs, models=models, threads=2)
@@ -154,7 +154,7 @@ def test_mixed_batch_equals_each_episode_alone(ideal, realistic):
 def test_a_diverging_episode_stops_alone_with_its_index_time_and_state(ideal):
     # Negative pitch damping: the hull runs away; its pitch rate passes 100 rad/s near t = 0.12 s.
     unstable = dataclasses.replace(ideal, xml=re.sub(r'damping="[0-9.e+-]+"', 'damping="-50"', ideal.xml, count=1))
-    good = EpisodeConfig(make("pd_i"), ONE_DEG, duration_s=2.0)
+    good = step_config(make("pd_i"), ONE_DEG, duration_s=2.0)
     result = run_batch([good, good, good], models=[ideal, unstable, ideal])
     assert set(result.errors) == {1} and result.episodes[1] is None
     message = str(result.errors[1])
@@ -172,7 +172,7 @@ def test_a_diverging_episode_stops_alone_with_its_index_time_and_state(ideal):
 def test_a_reset_by_mujoco_is_seen_as_divergence(ideal):
     # The ideal file's stiff plane follower is unstable above about 4.3 ms: MuJoCo resets the data.
     coarse = dataclasses.replace(ideal, xml=ideal.xml.replace('timestep="0.001"', 'timestep="0.005"'))
-    config = EpisodeConfig(make("pd_i"), ONE_DEG, duration_s=2.0, control_rate_hz=200.0)
+    config = step_config(make("pd_i"), ONE_DEG, duration_s=2.0, control_rate_hz=200.0)
     result = run_batch([config], models=coarse)
     assert "MuJoCo reset its state" in str(result.errors[0])
 
@@ -180,7 +180,7 @@ def test_a_reset_by_mujoco_is_seen_as_divergence(ideal):
 def test_the_control_chunk_seam_gives_the_open_loop_trajectory_of_mj_step(realistic):
     """The exogenous hook writes into the control chunk before each call; overriding the stern-plane
     command with a fixed sequence must give exactly what mj_step gives for that sequence."""
-    config = EpisodeConfig(make("pd"), ONE_DEG, duration_s=0.5, mode="realistic")
+    config = step_config(make("pd"), ONE_DEG, duration_s=0.5, mode="realistic")
     sequence = 0.3 * np.sin(np.arange(50) / 5.0)
 
     def override(indices, k, chunk):
@@ -201,7 +201,7 @@ def test_the_control_chunk_seam_gives_the_open_loop_trajectory_of_mj_step(realis
 
 
 def test_record_and_keep_signals_bound_what_is_kept(ideal):
-    config = EpisodeConfig(make("i_1st"), ONE_DEG, duration_s=1.0)
+    config = step_config(make("i_1st"), ONE_DEG, duration_s=1.0)
     full = run_batch([config], models=ideal).episode(0)
     lean = run_batch([config], models=ideal, record=()).episode(0)
     none = run_batch([config], models=ideal, keep_signals=False).episode(0)
@@ -213,12 +213,12 @@ def test_record_and_keep_signals_bound_what_is_kept(ideal):
     "call, message",
     [
         (lambda: run_batch([]), "at least one episode, got 0"),
-        (lambda: run_batch([EpisodeConfig(make("pd"), ONE_DEG)] * 2, models=[None] * 3), "2 episodes but 3 models"),
-        (lambda: run_batch([EpisodeConfig("pd", ONE_DEG)]), "episode 0: controller must be a Controller"),
-        (lambda: run_batch([EpisodeConfig(make("pd"), ONE_DEG, mode="fast")]), "mode must be one of"),
-        (lambda: run_batch([EpisodeConfig(make("pd"), 0.0)]), "episode 0: amplitude_rad must be non-zero"),
-        (lambda: run_batch([EpisodeConfig(make("pd"), ONE_DEG)], threads=0), "threads must be a positive"),
-        (lambda: run_batch([EpisodeConfig(make("pd"), ONE_DEG)], record=("x",)), "cannot record 'x'"),
+        (lambda: run_batch([step_config(make("pd"), ONE_DEG)] * 2, models=[None] * 3), "2 episodes but 3 models"),
+        (lambda: run_batch([step_config("pd", ONE_DEG)]), "episode 0: controller must be a Controller"),
+        (lambda: run_batch([step_config(make("pd"), ONE_DEG, mode="fast")]), "mode must be one of"),
+        (lambda: run_batch([step_config(make("pd"), 0.0)]), "episode 0: amplitude_rad must be non-zero"),
+        (lambda: run_batch([step_config(make("pd"), ONE_DEG)], threads=0), "threads must be a positive"),
+        (lambda: run_batch([step_config(make("pd"), ONE_DEG)], record=("x",)), "cannot record 'x'"),
     ],
 )
 def test_bad_input_is_one_clear_line(call, message):
@@ -229,12 +229,12 @@ def test_bad_input_is_one_clear_line(call, message):
 def test_a_model_that_fails_to_compile_is_an_input_error(ideal):
     broken = dataclasses.replace(ideal, xml=ideal.xml.replace("<worldbody>", "<worldbody><bogus/>"))
     with pytest.raises(InputError, match="does not compile"):
-        run_batch([EpisodeConfig(make("pd"), ONE_DEG)], models=broken)
+        run_batch([step_config(make("pd"), ONE_DEG)], models=broken)
 
 
 def test_a_model_of_the_other_mode_is_refused(realistic):
     with pytest.raises(InputError, match="episode 0 is in ideal mode but its model was built for realistic"):
-        run_batch([EpisodeConfig(make("pd"), ONE_DEG)], models=realistic)
+        run_batch([step_config(make("pd"), ONE_DEG)], models=realistic)
 
 
 def test_rollout_sensordata_is_one_step_behind_its_state_so_the_engine_reads_the_state(realistic):

@@ -15,7 +15,7 @@ import pytest
 from auvmj.cli import main
 from auvmj.runlog.read import read_run_log
 from auvmj.sim.engines import run_episodes
-from auvmj.sim.setup import EpisodeConfig
+from auvmj.sim.setup import step_config
 from controllers import make
 
 REL = 1e-6
@@ -94,7 +94,7 @@ def test_unknown_engine_is_refused_by_the_parser(capsys):
 def test_interrupting_a_batch_leaves_no_log(tmp_path, ideal):
     """Ctrl-C arrives while the batch runs (here from its progress callback, which runs between
     control periods like any Python code the interrupt lands in): no log is written at all."""
-    configs = [EpisodeConfig(make(cid), math.radians(1.0), duration_s=2.0) for cid in ("pd", "i_2nd")]
+    configs = [step_config(make(cid), math.radians(1.0), duration_s=2.0) for cid in ("pd", "i_2nd")]
 
     def interrupt(fraction):
         if fraction >= 0.5:

@@ -10,7 +10,7 @@ from auvmj.errors import InputError, PhysicsError
 from auvmj.runlog.read import read_run_log
 from auvmj.sim.environment import make_environment
 from auvmj.sim.episode import SaturationWarning, run_episode
-from auvmj.sim.setup import EpisodeConfig
+from auvmj.sim.setup import step_config
 from controllers import make
 
 ONE_DEG = math.radians(1.0)
@@ -39,7 +39,7 @@ def test_recorder_gives_every_physics_step(realistic):
     """MuJoCo's sensor history, decoded, against stepping the plain model one step at a time."""
     import mujoco
 
-    config = EpisodeConfig(make("i_1st"), ONE_DEG, duration_s=0.5, mode="realistic")
+    config = step_config(make("i_1st"), ONE_DEG, duration_s=0.5, mode="realistic")
     from auvmj.sim.episode import EpisodeRunner
 
     runner = EpisodeRunner(config, model=realistic)
@@ -67,11 +67,11 @@ def test_control_rate_must_divide_the_physics_rate(ideal):
     with pytest.raises(InputError, match="whole number of physics steps"):
         make_environment(ideal.xml, amplitude_rad=ONE_DEG, duration_s=1.0, control_rate_hz=300.0)
     with pytest.raises(InputError, match="mode"):
-        run_episode(EpisodeConfig(make("pd"), ONE_DEG, mode="fast"))
+        run_episode(step_config(make("pd"), ONE_DEG, mode="fast"))
 
 
 def test_same_inputs_same_results_and_logs(ideal, tmp_path):
-    config = EpisodeConfig(make("i_2nd"), ONE_DEG, duration_s=3.0)
+    config = step_config(make("i_2nd"), ONE_DEG, duration_s=3.0)
     a = run_episode(config, model=ideal, log_path=tmp_path / "a.mcap")
     b = run_episode(config, model=ideal, log_path=tmp_path / "b.mcap")
     assert a.metrics.to_dict() == b.metrics.to_dict()
@@ -81,7 +81,7 @@ def test_same_inputs_same_results_and_logs(ideal, tmp_path):
 
 
 def test_log_round_trip_is_what_the_run_wrote(ideal, tmp_path):
-    ep = run_episode(EpisodeConfig(make("i_pd"), ONE_DEG, duration_s=9.0), model=ideal, log_path=tmp_path / "r.mcap")
+    ep = run_episode(step_config(make("i_pd"), ONE_DEG, duration_s=9.0), model=ideal, log_path=tmp_path / "r.mcap")
     log = read_run_log(ep.log_path)
     assert log.status == "complete"
     # in ideal mode the controller runs at every physics step, so the log holds the physics signal
@@ -104,7 +104,7 @@ def test_log_round_trip_is_what_the_run_wrote(ideal, tmp_path):
 
 
 def test_a_step_the_plane_cannot_hold_warns_and_saturates(ideal):
-    config = EpisodeConfig(make("pd_i"), math.radians(4.0), duration_s=4.0)
+    config = step_config(make("pd_i"), math.radians(4.0), duration_s=4.0)
     with pytest.warns(SaturationWarning, match=r"largest holdable pitch is 2\.\d+ deg"):
         ep = run_episode(config, model=ideal)
     assert ep.saturated
@@ -118,13 +118,13 @@ def test_a_step_the_plane_cannot_hold_warns_and_saturates(ideal):
 def test_a_holdable_step_does_not_warn(ideal):
     with warnings.catch_warnings():
         warnings.simplefilter("error", SaturationWarning)
-        run_episode(EpisodeConfig(make("pd_i"), ONE_DEG, duration_s=0.5), model=ideal)
+        run_episode(step_config(make("pd_i"), ONE_DEG, duration_s=0.5), model=ideal)
 
 
 def test_anti_windup_can_be_switched_off(realistic):
     amplitude = math.radians(2.6)
-    with_aw = run_episode(EpisodeConfig(make("i_1st"), amplitude, mode="realistic"), model=realistic)
-    without = run_episode(EpisodeConfig(make("i_1st"), amplitude, mode="realistic", anti_windup=False), model=realistic)
+    with_aw = run_episode(step_config(make("i_1st"), amplitude, mode="realistic"), model=realistic)
+    without = run_episode(step_config(make("i_1st"), amplitude, mode="realistic", anti_windup=False), model=realistic)
     assert with_aw.saturated and without.saturated
     assert without.metrics.overshoot_pct > with_aw.metrics.overshoot_pct + 1.0
 
@@ -137,9 +137,9 @@ def test_unwritable_log_path_fails_before_the_run(ideal, tmp_path, monkeypatch):
 
     monkeypatch.setattr(episode, "make_environment", must_not_run)
     with pytest.raises(InputError):
-        run_episode(EpisodeConfig(make("pd"), ONE_DEG), model=ideal, log_path=tmp_path / "missing" / "x.mcap")
+        run_episode(step_config(make("pd"), ONE_DEG), model=ideal, log_path=tmp_path / "missing" / "x.mcap")
     with pytest.raises(InputError):
-        run_episode(EpisodeConfig(make("pd"), ONE_DEG), model=ideal, log_path=tmp_path / "x.txt")
+        run_episode(step_config(make("pd"), ONE_DEG), model=ideal, log_path=tmp_path / "x.txt")
 
 
 class _Interrupting:
@@ -165,7 +165,7 @@ def _run_with_fault(ideal, tmp_path, monkeypatch, exc):
     monkeypatch.setattr(episode, "DiscreteController", lambda *a, **k: _Interrupting(real(*a, **k), 500, exc))
     path = tmp_path / "run.mcap"
     with pytest.raises(type(exc)):
-        run_episode(EpisodeConfig(make("pd_i"), ONE_DEG, duration_s=2.0), model=ideal, log_path=path)
+        run_episode(step_config(make("pd_i"), ONE_DEG, duration_s=2.0), model=ideal, log_path=path)
     return path
 
 
@@ -211,7 +211,7 @@ def test_the_readme_viewing_example_does_what_the_readme_says():
     readme = (Path(__file__).resolve().parents[2] / "docs" / "logs.md").read_text()
     command = "auvmj run --controller i_1st --amplitude-deg 2.5 --step-time 1 --duration 15 --mode realistic"
     assert command in readme
-    episode = run_episode(EpisodeConfig(make("i_1st"), math.radians(2.5), step_time_s=1.0, duration_s=15.0,
+    episode = run_episode(step_config(make("i_1st"), math.radians(2.5), step_time_s=1.0, duration_s=15.0,
                                         mode="realistic"))
     m, s = episode.metrics, episode.signals
     limit = math.radians(25.0)

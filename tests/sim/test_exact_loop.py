@@ -18,7 +18,8 @@ import pytest
 
 from auvmj.linear.metrics import signal_metrics
 from auvmj.plant import PAPER_PLANT
-from auvmj.sim.episode import EpisodeConfig, run_episode
+from auvmj.sim.episode import run_episode
+from auvmj.sim.setup import step_config
 from auvmj.vehicle.calibration import build_model
 from auvmj.vehicle.linearise import frequency_response, linearize
 from controllers import CONTROLLER_IDS, make
@@ -97,7 +98,7 @@ def test_the_rate_sensor_reads_half_a_step_late(realistic):
 def test_closed_loop_step_is_the_exact_sampled_data_loop(cid, realistic):
     exact = _exact_loop_step(cid, realistic, SMALL_STEP_RAD)
     want = signal_metrics(exact["t"], exact["theta"], amplitude=SMALL_STEP_RAD, u=exact["delta_cmd"])
-    ep = run_episode(EpisodeConfig(make(cid), SMALL_STEP_RAD, duration_s=DURATION_S, mode="realistic"),
+    ep = run_episode(step_config(make(cid), SMALL_STEP_RAD, duration_s=DURATION_S, mode="realistic"),
                      model=realistic)
     got = ep.metrics
     assert ep.signals["t"].size == exact["t"].size

@@ -12,7 +12,7 @@ import pytest
 from auvmj import scenario as S
 from auvmj.sim.batch import run_batch
 from auvmj.sim.episode import run_episode
-from auvmj.sim.setup import EpisodeConfig, episode_config
+from auvmj.sim.setup import episode_config, step_config
 from controllers import make
 
 SCENARIOS = [
@@ -31,12 +31,12 @@ SCENARIOS = [
 
 def test_a_batch_of_scenarios_equals_each_run_in_the_loop():
     configs = [episode_config(S.loads(text)) for text in SCENARIOS]
-    configs.append(EpisodeConfig(make("pd"), math.radians(1.0), duration_s=3.0))  # no scenario, in the mix
+    configs.append(step_config(make("pd"), math.radians(1.0), duration_s=3.0))  # the paper's question, in the mix
     batch = run_batch(configs, threads=2)
     for i, config in enumerate(configs):
         loop, b = run_episode(config), batch.episode(i)
         assert np.max(np.abs(loop.signals["theta"] - b.signals["theta"])) <= 1e-9, i
-        if config.scenario is not None:
+        if not config.paper_question:  # the paper's question keeps the recorder's signals only
             assert np.array_equal(loop.signals["theta_ref"], b.signals["theta_ref"]), i
             assert np.array_equal(loop.signals["disturbance"], b.signals["disturbance"]), i
             for name in ("theta_measured", "q_measured"):

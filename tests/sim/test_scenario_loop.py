@@ -16,7 +16,7 @@ from auvmj import scenario as S
 from auvmj.linear.closed_loop import close_loop
 from auvmj.plant import PAPER_PLANT, PitchPlant
 from auvmj.sim.episode import run_episode
-from auvmj.sim.setup import EpisodeConfig, build_model, episode_config
+from auvmj.sim.setup import build_model, episode_config, step_config
 from controllers import CONTROLLER_IDS, make
 
 ZERO_REFERENCE = '[reference]\nkind = "steps"\ntimes_s = [0.0]\nvalues_deg = [0.0]\n'
@@ -39,7 +39,7 @@ def _pitch_inertia(model) -> float:
 
 
 def test_the_default_scenario_is_the_plain_run_bit_for_bit():
-    plain = run_episode(EpisodeConfig(make("i_pd"), math.radians(1.0), duration_s=4.0, mode="realistic"))
+    plain = run_episode(step_config(make("i_pd"), math.radians(1.0), duration_s=4.0, mode="realistic"))
     s = S.with_overrides(S.DEFAULT_SCENARIO, controller="i_pd", duration_s=4.0, mode="realistic")
     scen = run_episode(episode_config(s))
     for name in ("t", "theta", "q", "delta", "delta_cmd"):

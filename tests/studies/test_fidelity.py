@@ -14,7 +14,7 @@ import pytest
 from auvmj.linear.closed_loop import close_loop
 from auvmj.plant import PAPER_PLANT
 from auvmj.sim.episode import run_episode
-from auvmj.sim.setup import EpisodeConfig
+from auvmj.sim.setup import step_config
 from auvmj.studies.fidelity import TOLERANCES, metric_deltas, run_fidelity, within_tolerance
 from controllers import CONTROLLER_IDS, make
 
@@ -25,7 +25,7 @@ ONE_DEG = math.radians(1.0)
 def test_ideal_mode_matches_the_linear_model(cid, ideal):
     c = make(cid)
     linear = close_loop(PAPER_PLANT, c).metrics(amplitude=ONE_DEG)
-    physical = run_episode(EpisodeConfig(c, ONE_DEG, duration_s=15.0, mode="ideal"), model=ideal).metrics
+    physical = run_episode(step_config(c, ONE_DEG, duration_s=15.0, mode="ideal"), model=ideal).metrics
     assert physical.settled
     assert abs(physical.overshoot_pct - linear.overshoot_pct) <= TOLERANCES["overshoot_pct"]
     settling_tolerance = TOLERANCES["settling_time_s"] * linear.settling_time_s
@@ -76,7 +76,7 @@ def test_fidelity_takes_gains_by_set_as_run_does(capsys):
     assert main(argv) == 0
     (row,) = json.loads(capsys.readouterr().out)["rows"]
     changed = make("i_1st", K_i=-60.0)
-    direct = run_episode(EpisodeConfig(changed, ONE_DEG, duration_s=6.0, mode="ideal"))
+    direct = run_episode(step_config(changed, ONE_DEG, duration_s=6.0, mode="ideal"))
     assert row["physical"]["overshoot_pct"] == pytest.approx(direct.metrics.overshoot_pct, rel=1e-6)
     assert row["physical"]["settling_time_s"] == pytest.approx(direct.metrics.settling_time_s, rel=1e-6)
     linear = close_loop(PAPER_PLANT, changed).metrics(amplitude=ONE_DEG)

@@ -7,7 +7,7 @@ import pytest
 
 from auvmj.cli import main
 from auvmj.sim.episode import run_episode
-from auvmj.sim.setup import EpisodeConfig
+from auvmj.sim.setup import step_config
 from auvmj.studies.sweep import amplitude_sweep
 from auvmj.vehicle.calibration import build_model, max_holdable_pitch_rad
 from controllers import make
@@ -18,7 +18,7 @@ def test_sweep_rows_are_the_episodes_and_mark_the_limits():
     largest = max_holdable_pitch_rad(build_model(mode="ideal"))
     small, big = math.radians(0.5), math.radians(4.0)
     rows = amplitude_sweep(c, [small, big], mode="ideal", duration_s=6.0)
-    direct = run_episode(EpisodeConfig(c, small, duration_s=6.0, mode="ideal"))
+    direct = run_episode(step_config(c, small, duration_s=6.0, mode="ideal"))
     assert rows[0].physical.to_dict() == direct.metrics.to_dict()
     assert rows[0].holdable and not rows[0].saturated
     assert abs(rows[0].delta["settling_time_s"]) < 0.02 * rows[0].linear.settling_time_s

@@ -18,7 +18,7 @@ from auvmj.campaign import spec
 from auvmj.linear.loop import frequency_response, linear_margins, loop_transfer
 from auvmj.plant import PAPER_PLANT
 from auvmj.sim.episode import run_episode
-from auvmj.sim.setup import EpisodeConfig
+from auvmj.sim.setup import step_config
 from auvmj.studies.export import run_export, write_export
 from auvmj.studies.margins import mode_loop, mode_plant_map
 from auvmj.studies.tuning_physical import (
@@ -38,7 +38,7 @@ STEP = math.radians(1.0)
 
 def _single_episode(controller, mode, duration_s=10.0, amplitude=STEP):
     """The normal single-episode path (the dm_control loop, as ``auvmj run`` runs it)."""
-    return run_episode(EpisodeConfig(controller, amplitude, duration_s=duration_s, mode=mode))
+    return run_episode(step_config(controller, amplitude, duration_s=duration_s, mode=mode))
 
 
 def _assert_same_metrics(reported: dict, measured: dict) -> None:
