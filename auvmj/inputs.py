@@ -91,3 +91,19 @@ def resolve_path(path: str | os.PathLike, what: str) -> Path:
     except (RuntimeError, OSError) as exc:
         reason = getattr(exc, "strerror", None) or "a symbolic-link loop"
         raise InputError(f"{what} {str(path)!r} cannot be resolved: {reason}") from None
+
+
+def mjcf_custom_text(path: str | os.PathLike, name: str) -> str | None:
+    """The ``data`` of ``<custom><text name=NAME>`` in the MJCF file ``path``, read without MuJoCo (the scenario,
+    which imports none, asks a vehicle file its mode this way); None if the file cannot be read or parsed or
+    has no such text (it is then checked, in one line, where the vehicle is built)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(read_text(path, "vehicle file", "an MJCF .xml file"))
+    except (InputError, ET.ParseError):
+        return None
+    for element in root.iterfind("./custom/text"):
+        if element.get("name") == name:
+            return element.get("data")
+    return None

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from auvmj.errors import InputError
-from auvmj.inputs import parse_toml, read_text
+from auvmj.inputs import mjcf_custom_text, parse_toml, read_text
 from auvmj.scenario.checks import Invalid, as_table, boolean, failure, finite
 from auvmj.scenario.reference import parse_reference
 from auvmj.scenario.spec import (
@@ -136,8 +136,7 @@ def from_dict(data: dict[str, Any], *, source: str = "scenario", base: Scenario 
         else:
             raise failure(source, name, value, f"unknown table; the tables are {', '.join(tables)}")
     vehicle = changes.get("vehicle")
-    if vehicle is not None and vehicle != "paper" and "mode" not in changes and base.mode == "ideal":
-        changes["mode"] = "realistic"  # a vehicle of its own flies behind its servo: there is no ideal plane
+    own_mode = "realistic"  # a vehicle of its own flies behind its servo: there is no ideal plane
     if vehicle is not None and vehicle.endswith(".xml"):  # a file: found beside the scenario, made absolute
         path = Path(vehicle).expanduser()
         if not path.is_absolute() and base_dir is not None:
@@ -145,6 +144,10 @@ def from_dict(data: dict[str, Any], *, source: str = "scenario", base: Scenario 
         if not path.is_file():
             raise failure(source, "vehicle", vehicle, "no such vehicle file (an MJCF .xml)")
         changes["vehicle"] = str(path.resolve())
+        # a file says its mode (auvmj.vehicle.vehicle_file; checked, in one line, where it is built)
+        own_mode = mjcf_custom_text(path, "auvmj_mode") or own_mode
+    if vehicle is not None and vehicle != "paper" and "mode" not in changes and base.mode == "ideal":
+        changes["mode"] = own_mode if own_mode in ("ideal", "realistic") else "realistic"
     return check(dataclasses.replace(base, **changes), source)
 
 
@@ -154,6 +157,14 @@ def check(s: Scenario, source: str = "scenario") -> Scenario:
     if s.vehicle != "paper" and s.plant != PlantSpec():
         raise InputError(f"{source}: [plant] is what the paper's vehicle is calibrated to; vehicle = {s.vehicle!r} "
                          "has its own hydrodynamics and no [plant]: remove the table, or use vehicle = \"paper\"")
+    if s.vehicle.endswith(".xml") and s.cruise_speed_m_s is not None:
+        raise InputError(f"{source}: cruise_speed_m_s = {s.cruise_speed_m_s!r}: vehicle {s.vehicle!r} is a file, "
+                         "trimmed at its own speed (its keyframe 'trim'): remove the key, or write the vehicle at "
+                         "that speed")
+    if s.vehicle.endswith(".xml") and s.servo != ServoSpec():
+        raise InputError(f"{source}: [servo] sets the servo the paper's vehicle and remus100 are built with; vehicle "
+                         f"{s.vehicle!r} is a file with its own servo (its 'stern_plane' actuator): remove the table, "
+                         "or edit the file")
     if s.vehicle == "paper" and s.cruise_speed_m_s is not None:
         raise InputError(f"{source}: cruise_speed_m_s = {s.cruise_speed_m_s!r}: the paper's vehicle is its identified "
                          "pitch model, which has no speed to set; give vehicle = \"remus100\" to fly at a speed")

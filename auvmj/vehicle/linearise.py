@@ -28,6 +28,12 @@ ACTUATOR = "stern_plane"
 DISTURBANCE_ACTUATOR = "disturbance"
 TRIM_KEYFRAME = "trim"
 MODE_TEXT = "auvmj_mode"
+# What a vehicle file records in its <custom> element beside its mode (docs/vehicle.md, "A vehicle file"):
+KIND_TEXT = "auvmj_kind"  # text: HINGE_KIND or VERTICAL_PLANE_KIND
+HINGE_KIND = "pitch_hinge"  # the paper's hull pitching on a hinge at its centre of buoyancy (auvmj calibrate)
+VERTICAL_PLANE_KIND = "vertical_plane"  # free in surge, heave and pitch (REMUS 100)
+SPEED_NUMERIC = "auvmj_cruise_speed_m_s"  # numeric: the nominal forward speed (m/s)
+SERVO_NUMERIC = "auvmj_servo_nominal"  # numeric (ideal mode only): servo lag (s) and rate limit (rad/s)
 
 FD_EPS = 1e-6  # rad, rad/s: centred differences; sin(theta) is exact to eps^2 / 6 at trim
 FREQUENCY_BAND_RAD_S = (0.1, 10.0)  # the band the issue checks

@@ -128,28 +128,50 @@ def remus100_model(cruise_speed_m_s: float, mode: str, servo: Servo) -> VehicleM
 
 
 
-def vehicle_file_model(path: str, mode: str, cruise_speed_m_s: float | None):
-    """The vehicle in the MJCF file ``path``: a paper-type hull on a hinge (as ``auvmj calibrate --out``
-    writes it) or a vertical-plane REMUS 100 file; one line naming the file and what it lacks otherwise."""
-    import mujoco
+def vehicle_file_model(path: str, mode: str, cruise_speed_m_s: float | None = None):
+    """The vehicle in the MJCF file ``path`` (:mod:`auvmj.vehicle.vehicle_file`, checked there, one line naming the
+    file and what it lacks): a ``pitch_hinge`` file as a :class:`~auvmj.vehicle.calibration.CalibratedModel`
+    (the batched engine steps it as it steps the paper's), a ``vertical_plane`` file as a :class:`VehicleModel`;
+    each with the linear model of its own physics at its trim. ``mode`` must be the file's; a file is trimmed at
+    its own speed, so ``cruise_speed_m_s`` must be None."""
+    return _file_model(path, mode, cruise_speed_m_s)
 
-    from auvmj.inputs import read_text
 
-    text = read_text(path, "vehicle file", "an MJCF .xml file")
+@functools.lru_cache(maxsize=16)
+def _cached_file_model(path: str, digest: str, mode: str):
+    from auvmj.vehicle import vehicle_file as vf
+    from auvmj.vehicle.calibration import CalibratedModel
+
+    f = vf.read(path, mode)
+    if f.kind == vf.HINGE_KIND:
+        params, plant = vf.hinge_calibration(f)
+        return CalibratedModel(xml=f.xml, params=params, plant=plant, vehicle=vf.hinge_vehicle(f), name=f.name,
+                               source=path)
+    from auvmj.vehicle.remus100 import linearise_model
+
+    a, b = linearise_model(f.model)
+    length, diameter = vf.hull_size(f)
+    hinge_pos, plane_half = vf.plane_geometry(f)
+    geometry = PlaneGeometry(hull_length_m=length, hull_diameter_m=diameter, stern_plane_hinge_pos_m=hinge_pos,
+                             stern_plane_half_size_m=plane_half, servo=vf.servo(f),
+                             forward_speed_m_s=f.cruise_speed_m_s, gravity_m_s2=-float(f.model.opt.gravity[2]))
+    pitch, plane, thrust = vf.plane_trim(f)
+    plant = _pitch_plant(a, b, f"{f.name} at {f.cruise_speed_m_s:g} m/s, surge, heave and pitch (mjd_transitionFD)")
+    return VehicleModel(
+        name=f.name, xml=f.xml, source=path, mode=mode, plant=plant, vehicle=geometry, trim_pitch_rad=pitch,
+        trim_plane_rad=plane, trim_thrust_n=thrust, params=_Restoring(restoring_nm_per_rad=vf.restoring_nm_per_rad(f)),
+        timestep=float(f.model.opt.timestep),
+    )
+
+
+def _file_model(path: str, mode: str, cruise_speed_m_s: float | None):
+    import hashlib
+
+    if cruise_speed_m_s is not None:
+        raise InputError(f"vehicle {path!r}: cruise_speed_m_s = {cruise_speed_m_s!r}: a vehicle file is trimmed at "
+                         "its own speed (its keyframe 'trim'); write the vehicle at another speed instead")
     try:
-        m = mujoco.MjModel.from_xml_string(text)
-    except ValueError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "MuJoCo could not load it"
-        raise InputError(f"vehicle {path!r} is not an MJCF model MuJoCo loads: {first}") from None
-    names = {m.joint(i).name for i in range(m.njnt)}
-    actuators = {m.actuator(i).name for i in range(m.nu)}
-    sensors = {m.sensor(i).name for i in range(m.nsensor)}
-    missing = [f"joint {n!r}" for n in ("pitch", "stern_plane_hinge") if n not in names]
-    missing += [f"actuator {n!r}" for n in ("stern_plane", "disturbance") if n not in actuators]
-    missing += [f"sensor {n!r}" for n in ("pitch", "pitch_rate", "stern_plane_angle") if n not in sensors]
-    if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "trim") < 0:
-        missing.append("keyframe 'trim'")
-    if missing:
-        raise InputError(f"vehicle {path!r} lacks what the testbed needs: {', '.join(missing)}")
-    raise InputError(f"vehicle {path!r}: a vehicle file runs once its kind is recorded in it "
-                     "(not yet supported: use vehicle = \"paper\" or \"remus100\")")
+        digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError:
+        digest = ""  # read (and refused in one line) by vehicle_file.read
+    return _cached_file_model(path, digest, mode)  # built once per content: a changed file is read again

@@ -367,7 +367,10 @@ def render_mjcf(d: Design, trim: RemusTrim | None = None) -> str:
           density="{_f(c.water_density_kg_m3)}" viscosity="0"/>
 
   <custom>
+    <!-- What the testbed needs to know and MuJoCo cannot say (docs/vehicle.md, "A vehicle file"). -->
     <text name="auvmj_vehicle" data="remus100"/>
+    <text name="auvmj_kind" data="vertical_plane"/>
+    <text name="auvmj_mode" data="realistic"/>
     <numeric name="auvmj_cruise_speed_m_s" data="{_f(d.cruise_speed_m_s)}"/>
   </custom>
 
@@ -562,7 +565,15 @@ def _outputs(m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
 
 
 def linearise_mujoco(r: Remus100, eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
-    m, d = r.trim_data()
+    return linearise_model(r.model(), eps)
+
+
+def linearise_model(m: mujoco.MjModel, eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`Remus100.linear_model` of any model with its joints, sensors and ``trim`` keyframe (a vehicle
+    file of the vertical-plane kind): continuous (A, B), x = (u, w, q, theta, depth), input the plane's angle."""
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, TRIM_KEYFRAME))
+    mujoco.mj_forward(m, d)
     nx = 2 * m.nv + m.na
     A = np.zeros((nx, nx))
     C = np.zeros((m.nsensordata, nx))
@@ -571,7 +582,8 @@ def linearise_mujoco(r: Remus100, eps: float = 1e-6) -> tuple[np.ndarray, np.nda
     # state layout: qpos-tangent (nv), qvel (nv), act (na)
     hinge = int(m.jnt_dofadr[_index(m, mujoco.mjtObj.mjOBJ_JOINT, "stern_plane_hinge")])
     nv = m.nv
-    keep = [0, 1, 2, nv + 0, nv + 1, nv + 2]  # x, z, theta, xdot, zdot, q (surge position is kept: it is inert)
+    hull = [int(m.jnt_dofadr[_index(m, mujoco.mjtObj.mjOBJ_JOINT, j)]) for j in JOINTS[:3]]  # 0, 1, 2 here
+    keep = hull + [nv + i for i in hull]  # x, z, theta, xdot, zdot, q (surge position is kept: it is inert)
     # continuous-time from the discrete map by the matrix logarithm of the hull block
     from scipy.linalg import logm
 

@@ -7,7 +7,11 @@
   <option timestep="0.001" integrator="implicitfast" gravity="0 0 -9.81"/>
 
   <custom>
+    <!-- What the testbed needs to know and MuJoCo cannot say (docs/vehicle.md, "A vehicle file"). -->
+    <text name="auvmj_kind" data="pitch_hinge"/>
     <text name="auvmj_mode" data="ideal"/>
+    <numeric name="auvmj_cruise_speed_m_s" data="1.0"/>
+    <numeric name="auvmj_servo_nominal" data="0.05 1.5707963267948966"/>
     <numeric name="auvmj_target_plant" data="-1.7 10.6 14.8"/>
   </custom>
 

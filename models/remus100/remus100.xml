@@ -9,7 +9,10 @@
           density="1030.0" viscosity="0"/>
 
   <custom>
+    <!-- What the testbed needs to know and MuJoCo cannot say (docs/vehicle.md, "A vehicle file"). -->
     <text name="auvmj_vehicle" data="remus100"/>
+    <text name="auvmj_kind" data="vertical_plane"/>
+    <text name="auvmj_mode" data="realistic"/>
     <numeric name="auvmj_cruise_speed_m_s" data="1.5"/>
   </custom>
 
