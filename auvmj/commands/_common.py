@@ -295,6 +295,19 @@ def add_vehicle_arguments(parser: argparse.ArgumentParser) -> None:
                         help="cruise speed the vehicle trims at (m/s; remus100: default 1.5)")
 
 
+def default_mode(vehicle: str) -> str:
+    """The mode a study runs ``vehicle`` in when ``--mode`` is not given: the paper's ideal, remus100's realistic,
+    a vehicle file's its own (its ``auvmj_mode``; a file that does not say is refused where it is built)."""
+    if vehicle == "paper":
+        return "ideal"
+    if vehicle.endswith(".xml"):
+        from auvmj.inputs import mjcf_custom_text
+
+        mode = mjcf_custom_text(vehicle, "auvmj_mode")
+        return mode if mode in ("ideal", "realistic") else "realistic"
+    return "realistic"
+
+
 def own_vehicle(args: argparse.Namespace) -> bool:
     """Whether the flags name a vehicle other than the paper's (or a speed, which only such a vehicle has)."""
     return getattr(args, "vehicle", "paper") != "paper" or getattr(args, "speed", None) is not None
@@ -304,6 +317,8 @@ def refuse_paper_only(args: argparse.Namespace, command: str) -> None:
     """``--num``/``--den`` describe the paper vehicle's identified plant: one line if another vehicle is named."""
     given = [flag for flag, name in (("--num", "num"), ("--den", "den")) if getattr(args, name, None) is not None]
     if given and getattr(args, "vehicle", "paper") != "paper":
+        where = ("its file's physics at its trim" if args.vehicle.endswith(".xml")
+                 else f"auvmj vehicle {args.vehicle} prints it")
         raise InputError(f"{' and '.join(given)} set the paper vehicle's identified plant b/(s^2 + a1 s + a0); "
-                         f"--vehicle {args.vehicle} has its own linear model (auvmj vehicle {args.vehicle} prints "
-                         f"it): drop {' and '.join(given)}, or use --vehicle paper")
+                         f"--vehicle {args.vehicle} has its own linear model ({where}): drop "
+                         f"{' and '.join(given)}, or use --vehicle paper")

@@ -15,6 +15,7 @@ from auvmj.commands._common import (
     add_tf_arguments,
     add_vehicle_arguments,
     controllers_from_arguments,
+    default_mode,
     engine_options,
     print_json,
     progress_printer,
@@ -56,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     ids = controllers_from_arguments(refs, args, linear=True, command=NAME)
     modes = ("ideal", "realistic") if args.mode == "both" else (args.mode,)
     if args.vehicle != "paper" and args.mode == "both":
-        modes = ("realistic",)  # a vehicle of its own flies behind its servo: no ideal mode
+        modes = (default_mode(args.vehicle),)  # a vehicle of its own has one mode: remus100's realistic, a file's own
     from auvmj.outputs import check_output_dir, check_output_file
 
     if args.plot is not None:  # every output checked before the first simulation

@@ -14,6 +14,7 @@ from auvmj.commands._common import (
     add_tf_arguments,
     add_vehicle_arguments,
     controllers_from_arguments,
+    default_mode,
     print_json,
 )
 from auvmj.defaults import MIN_INJECTION_RAD
@@ -58,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
         from auvmj.outputs import check_output_file
 
         check_output_file(args.plot, flag="--plot", suffix=".png", overwrite=args.overwrite)
-    mode = args.mode or ("ideal" if args.vehicle == "paper" else "realistic")
+    mode = args.mode or default_mode(args.vehicle)
     rows = run_margins(ids, mode, amplitude_rad=args.injection, threads=args.threads, vehicle=args.vehicle,
                        cruise_speed_m_s=args.speed)
     if args.plot is not None:

@@ -200,7 +200,7 @@ def vehicle_scenario(vehicle: str, cruise_speed_m_s: float | None, mode: str) ->
     flags); a vehicle other than the paper's has no ideal mode (its plane is behind its servo)."""
     from auvmj.scenario import with_overrides
 
-    if vehicle != "paper" and mode != "realistic":
+    if vehicle != "paper" and not vehicle.endswith(".xml") and mode != "realistic":  # a file says its own mode
         raise InputError(f"--mode {mode}: vehicle {vehicle!r} flies behind its stern-plane servo, so it has no "
                          "ideal mode; use --mode realistic")
     return with_overrides(DEFAULT_SCENARIO, vehicle=vehicle, cruise_speed_m_s=cruise_speed_m_s, mode=mode)

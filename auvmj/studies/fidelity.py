@@ -199,9 +199,18 @@ def run_fidelity(
     ``vehicle`` (and ``cruise_speed_m_s``): a vehicle other than the paper's (``remus100``) is compared
     with its own linear model (:func:`run_vehicle_fidelity`).
     """
-    from auvmj.vehicle.calibration import build_model
+    from auvmj.vehicle.calibration import CalibratedModel, build_model
 
-    if vehicle != "paper" or cruise_speed_m_s is not None:
+    files = {}
+    if vehicle.endswith(".xml") and cruise_speed_m_s is None:  # a vehicle file: the paper's kind runs as the paper's
+        from auvmj.sim.setup import vehicle_model
+
+        for mode in modes:
+            check_mode(mode)
+        files = {mode: vehicle_model(vehicle, None, mode) for mode in dict.fromkeys(modes)}
+        if not all(isinstance(m, CalibratedModel) for m in files.values()):
+            files = {}
+    if (vehicle != "paper" or cruise_speed_m_s is not None) and not files:
         return run_vehicle_fidelity(
             vehicle, cruise_speed_m_s, amplitude_rad=amplitude_rad, modes=modes, controller_ids=controller_ids,
             duration_s=duration_s, log_dir=log_dir, realistic_rate_hz=realistic_rate_hz, attribute=attribute,
@@ -215,8 +224,12 @@ def run_fidelity(
     for c in built:
         first.setdefault(c.id, c)  # a repeated id runs once, as first given
     controllers: list[Controller] = list(first.values())
+    # a hinge file has one mode: no twin in the other to attribute the realistic differences with
+    attribute = attribute and not files
     needed = set(modes) | ({"ideal", "realistic"} if attribute and "realistic" in modes else set())
-    models = {mode: build_model(mode=mode) for mode in sorted(needed)}
+    models = files or {mode: build_model(mode=mode) for mode in sorted(needed)}
+    plant = PAPER_PLANT if not files else next(iter(files.values())).plant  # a file's own linear model
+    suffix = "" if not files else f"_{next(iter(files.values())).name}"
     # One list of runs: the reported one per (mode, controller), then what the attribution needs.
     runs: dict[tuple[str, str], EpisodeConfig] = {}
     logs: dict[tuple[str, str], Path | None] = {}
@@ -226,7 +239,7 @@ def run_fidelity(
         for c in controllers:
             runs[mode, c.id] = EpisodeConfig(c, amplitude_rad, duration_s=duration_s, mode=mode,
                                              control_rate_hz=rate[mode])
-            logs[mode, c.id] = None if log_dir is None else log_dir / f"{c.id}_{mode}.mcap"
+            logs[mode, c.id] = None if log_dir is None else log_dir / f"{c.id}_{mode}{suffix}.mcap"
     if attribute and "realistic" in modes:
         physics_rate = 1.0 / models["realistic"].timestep
         for c in controllers:
@@ -238,7 +251,7 @@ def run_fidelity(
     keys = list(runs)
     for k in keys:  # every episode, before the first runs or a directory is made
         check_episode(runs[k], models[runs[k].mode])
-    linear_of = {c.id: close_loop(PAPER_PLANT, c).metrics(amplitude=amplitude_rad) for c in controllers}
+    linear_of = {c.id: close_loop(plant, c).metrics(amplitude=amplitude_rad) for c in controllers}
     if log_dir is not None:  # made, and every log name checked, before the first run
         from auvmj.outputs import check_output_dir
         from auvmj.runlog.write import check_log_path
@@ -261,7 +274,7 @@ def run_fidelity(
                 id=c.id, mode=mode, linear=linear, physical=ep.metrics, delta=delta,
                 within_tolerance=within_tolerance(linear, delta) if mode == "ideal" else None,
                 control_rate_hz=ep.control_rate_hz, saturated=ep.saturated, log_path=ep.log_path,
-                signals=ep.signals, controller=c,
+                signals=ep.signals, controller=c, **({"plant": plant} if files else {}),
             )
             if mode == "realistic":
                 row.predicted = predict(c, realistic_rate_hz, True)

@@ -484,9 +484,13 @@ def design_plant(vehicle: str, cruise_speed_m_s: float | None) -> PitchPlant:
     """The b / (s^2 + a1 s + a0) the recipes' zero/pole cancellations use on a vehicle of its own: REMUS 100
     pitching alone (w = 0, level, from Prestero's coefficients in numpy: the model a designer who reads the
     vehicle as the paper did would identify, :func:`auvmj.vehicle.prestero.pitch_only_tf`) at its speed."""
+    if vehicle.endswith(".xml"):
+        from auvmj.vehicle.registry import file_design_plant
+
+        return file_design_plant(vehicle)
     if vehicle != "remus100":
-        raise InputError(f"--vehicle {vehicle}: the physical tuning has a design model for the paper's vehicle and "
-                         "remus100 only")
+        raise InputError(f"--vehicle {vehicle}: the physical tuning has a design model for the paper's vehicle, "
+                         "remus100 and vehicle files only")
     from auvmj.vehicle import prestero
     from auvmj.vehicle.registry import REMUS_DEFAULT_SPEED_M_S
 

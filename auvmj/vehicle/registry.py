@@ -175,3 +175,20 @@ def _file_model(path: str, mode: str, cruise_speed_m_s: float | None):
     except OSError:
         digest = ""  # read (and refused in one line) by vehicle_file.read
     return _cached_file_model(path, digest, mode)  # built once per content: a changed file is read again
+
+
+
+def file_design_plant(path: str):
+    """The b / (s^2 + a1 s + a0) the tuning recipes design on for the vehicle file ``path`` (in its own mode): a
+    hull on a hinge's own linear model. A vertical-plane file has none yet: its pitch-only model (heave held, not
+    its acceleration) needs the forces behind the linearisation's accelerations, which only remus100's builder
+    knows how to take apart (:func:`auvmj.vehicle.prestero.pitch_only_tf`)."""
+    from auvmj.inputs import mjcf_custom_text
+    from auvmj.plant import PitchPlant
+
+    model = vehicle_file_model(path, mjcf_custom_text(path, "auvmj_mode") or "realistic")
+    if not isinstance(model.plant, PitchPlant):
+        raise InputError(f"--vehicle {path}: the physical tuning designs on a pitch-only model, which a "
+                         "vertical-plane vehicle file does not give (yet): use --vehicle remus100, or a "
+                         "pitch_hinge file")
+    return model.plant

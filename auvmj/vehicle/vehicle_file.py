@@ -169,7 +169,7 @@ def read(path: str, mode: str | None = None) -> VehicleFile:
                          + ("has servo dynamics (an activation)" if has_servo else "has no servo dynamics (no "
                             "activation: the lag and rate limit of a realistic servo)"))
     if mode is not None and mode != file_mode:
-        raise InputError(f"{label} is a {file_mode}-mode file (its <text name='{MODE_TEXT}'>), so it runs in "
+        raise InputError(f"{label} is {'an' if file_mode == 'ideal' else 'a'} {file_mode}-mode file (its <text name='{MODE_TEXT}'>), so it runs in "
                          f"{file_mode} mode only, not {mode} (mode = \"{file_mode}\", --mode {file_mode})")
     f = VehicleFile(path, text, m, kind, file_mode, float(speed[0]),
                     tuple(servo) if file_mode == "ideal" else None)
