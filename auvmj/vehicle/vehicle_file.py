@@ -151,7 +151,7 @@ def read(path: str, mode: str | None = None) -> VehicleFile:
     if speed is None:
         missing.append(f"<numeric name='{SPEED_NUMERIC}'> (the nominal forward speed, m/s)")
     servo = custom_numeric(m, SERVO_NUMERIC)
-    if file_mode == "ideal" and servo is None:
+    if kind == HINGE_KIND and file_mode == "ideal" and servo is None:
         missing.append(f"<numeric name='{SERVO_NUMERIC}'> (an ideal file's servo lag, s, and rate limit, rad/s)")
     if missing:
         raise InputError(f"{label} ({kind}) lacks what the testbed needs: {', '.join(missing)}")
@@ -160,7 +160,7 @@ def read(path: str, mode: str | None = None) -> VehicleFile:
         raise InputError(f"{label}: {MODE_TEXT} = {file_mode!r} must be {allowed} for a {kind} vehicle")
     if len(speed) != 1 or not (math.isfinite(speed[0]) and speed[0] > 0.0):
         raise InputError(f"{label}: {SPEED_NUMERIC} = {list(speed)} must be one speed > 0 (m/s)")
-    if file_mode == "ideal" and (len(servo) != 2 or not all(math.isfinite(x) and x > 0.0 for x in servo)):
+    if file_mode == "ideal" and (servo is None or len(servo) != 2 or not all(math.isfinite(x) and x > 0.0 for x in servo)):
         raise InputError(f"{label}: {SERVO_NUMERIC} = {list(servo)} must be a lag (s) and a rate limit (rad/s), "
                          "both > 0")
     has_servo = int(m.actuator_actnum[_id(m, "actuator", ACTUATOR)]) > 0

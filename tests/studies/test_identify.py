@@ -379,3 +379,19 @@ def test_an_ideal_mode_log_gives_the_paper_vehicle_back(tmp_path):
         assert p.fitted and abs(p.value - nominal[p.name]) <= p.interval, p
     for k in ("b", "a1", "a0"):
         assert result.plant_linearised[k] == pytest.approx(getattr(PAPER_PLANT, k), rel=0.01)
+
+
+def test_the_identified_file_runs_as_the_vehicle(identified, trial):
+    """``identify --out`` then ``run --vehicle FILE``: the calibrated file is a vehicle every command runs (its
+    kind, mode and speed kept from the vehicle it started from); its linear model, linearised from it, is the
+    plant the fit reports for the fitted file."""
+    from auvmj import scenario as S
+    from auvmj.sim.episode import run_episode
+    from auvmj.sim.setup import build_model, episode_config
+
+    s = S.loads(f'vehicle = "{trial / "fitted.xml"}"\nduration_s = 2.0\n[controller]\nid = "pd_i"\n')
+    assert s.mode == "realistic"
+    model = build_model(s)
+    for k in ("b", "a1", "a0"):
+        assert getattr(model.plant, k) == pytest.approx(identified["plant"]["linearised"][k], rel=1e-9), k
+    assert run_episode(episode_config(s), model=model).metrics.settled
