@@ -384,7 +384,7 @@ def loads(text: str, *, base_dir: Path | None = None) -> Campaign:
                                    source="campaign [base]", base_dir=base_dir)
     except InputError as exc:
         raise InputError(str(exc)) from None
-    axes = tuple(_axis(k, v, base) for k, v in data.get("axes", {}).items())
+    axes = tuple(_found_beside(_axis(k, v, base), base_dir) for k, v in data.get("axes", {}).items())
     criteria = tuple(_criterion(k, v) for k, v in data.get("criteria", {}).items())
     resolved = base.to_dict()
     del resolved["controller"]["id"]
@@ -410,6 +410,16 @@ def _file_hash(path: str) -> str:
     return hashlib.sha256(scenarios.read_text_file(Path(path), "controller file", "a Python file").encode()).hexdigest()
 
 
+def _found_beside(axis: Axis, base_dir: Path | None) -> Axis:
+    """A ``vehicle`` axis's files found beside the campaign file, as [base]'s are, and made absolute (each episode's
+    scenario is made without a folder to find them in)."""
+    if axis.key != "vehicle" or base_dir is None:
+        return axis
+    params = tuple(str((base_dir / v).resolve()) if isinstance(v, str) and v.endswith(".xml") and
+                   not Path(v).expanduser().is_absolute() else v for v in axis.params)
+    return dataclasses.replace(axis, params=params)
+
+
 def _merged(a: dict, b: dict) -> dict:
     out = dict(a)
     for k, v in b.items():
@@ -430,6 +440,13 @@ def _fingerprint(c: Campaign) -> str:
             payload["reference_sha256"] = hashlib.sha256(Path(ref["path"]).read_bytes()).hexdigest()
         except OSError:
             pass  # read, and refused if unreadable, where the scenario loads it
+    files = [c.base["vehicle"]] if str(c.base.get("vehicle", "")).endswith(".xml") else []
+    files += [v for a in c.axes if a.key == "vehicle" for v in a.params if isinstance(v, str) and v.endswith(".xml")]
+    for i, path in enumerate(files):  # vehicle files by content, as the reference CSV (none: fingerprints kept)
+        try:
+            payload[f"vehicle_sha256_{i}"] = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        except OSError:
+            pass  # read, and refused if unreadable, where the vehicle is built
     text = json.dumps(payload, sort_keys=True, default=list)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 

@@ -244,3 +244,30 @@ def test_a_run_of_a_file_repeats_from_its_log_and_refuses_the_file_changed(hinge
     assert main(["run", "--scenario-from", str(log)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"its vehicle file {str(path)!r} has changed since the run" in err[0], err
+
+
+def test_a_campaign_axis_of_vehicle_files_finds_them_beside_it_and_counts_their_content(hinge, tmp_path):
+    """``vehicle`` as a campaign axis: its files found beside the campaign file (as [base]'s), each episode the
+    file's vehicle; the campaign's fingerprint holds their content (--resume refuses a changed file)."""
+    from auvmj.campaign import spec
+
+    for name in ("a.xml", "b.xml"):
+        (tmp_path / name).write_text((hinge / "realistic.xml").read_text())
+    (tmp_path / "c.toml").write_text('[campaign]\nname = "files"\ncontrollers = ["pd_i"]\n[base]\nmode = "realistic"\n'
+                                     'duration_s = 1.0\n[axes]\nvehicle = ["a.xml", "b.xml"]\n')
+    c = spec.load(tmp_path / "c.toml")
+    scenarios = [c.scenario(c.draw(e)) for e in range(c.grid_points)]
+    assert [s.vehicle for s in scenarios] == [str(tmp_path / "a.xml"), str(tmp_path / "b.xml")]
+    assert build_model(scenarios[1]).plant.a1 == pytest.approx(PLANT["a1"], rel=1e-6)
+    before = c.fingerprint
+    (tmp_path / "b.xml").write_text((hinge / "realistic.xml").read_text().replace("<compiler", "<!-- b -->\n<compiler"))
+    assert spec.load(tmp_path / "c.toml").fingerprint != before
+
+
+def test_the_gymnasium_environment_flies_a_vehicle_file(hinge):
+    from auvmj.gym import PitchEnv
+
+    env = PitchEnv(S.loads(f'vehicle = "{hinge / "ideal.xml"}"\nduration_s = 0.5\n'))
+    obs, _ = env.reset(seed=0)
+    obs, reward, *_ = env.step(np.array([0.01], dtype=np.float32))
+    assert env.model.name == "ideal" and np.all(np.isfinite(obs)) and math.isfinite(reward)
