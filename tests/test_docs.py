@@ -90,6 +90,8 @@ RUNS = {
     ("docs/identify.md", "auvmj calibrate --num -2.0"): "tests/studies/test_identify.py::test_the_plant_comes_back_within_one_percent",
     ("docs/identify.md", "python - <<'EOF'"): "tests/studies/test_identify.py::test_a_rate_limit_the_command_never_reaches",
     ("docs/gymnasium.md", '"""Stable-Baselines3 on auvmj/Pitch-v0'): NOT_RUN,
+    ("docs/vehicle.md", "auvmj calibrate --num -2 --den 1 8 12 --mode realistic --out my_hull.xml"):
+        "tests/vehicle/test_vehicle_file.py::test_the_docs_vehicle_file_block_runs_as_written",
     ("docs/remus100.md", "auvmj vehicle remus100"):
         "tests/studies/test_vehicle_question.py::test_the_page_states_each_stability_verdict_the_code_computes",
     ("docs/remus100.md", "auvmj run --vehicle remus100 --controller examples/remus100_controllers.py:Lead"):

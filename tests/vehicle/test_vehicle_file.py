@@ -271,3 +271,23 @@ def test_the_gymnasium_environment_flies_a_vehicle_file(hinge):
     obs, _ = env.reset(seed=0)
     obs, reward, *_ = env.step(np.array([0.01], dtype=np.float32))
     assert env.model.name == "ideal" and np.all(np.isfinite(obs)) and math.isfinite(reward)
+
+
+def test_the_docs_vehicle_file_block_runs_as_written(tmp_path, monkeypatch, capsys):
+    """docs/vehicle.md, "A vehicle file": each command of its block, in a folder holding the repository's models/
+    and examples/, exits 0; the run from the log gives the run's metrics."""
+    import shlex
+
+    text = (REPO / "docs" / "vehicle.md").read_text()
+    body = text.split("## A vehicle file", 1)[1].split("```sh\n", 1)[1].split("```", 1)[0]
+    for name in ("models", "examples"):
+        (tmp_path / name).symlink_to(REPO / name)
+    monkeypatch.chdir(tmp_path)
+    outputs = []
+    for line in body.strip().splitlines():
+        args = shlex.split(line)
+        assert args[0] == "auvmj"
+        assert main([*args[1:], "--json"]) == 0, line
+        outputs.append(json.loads(capsys.readouterr().out))
+    assert outputs[2]["metrics"] == outputs[1]["metrics"]
+    assert outputs[3]["metrics"]["settled"]
