@@ -178,17 +178,19 @@ def _file_model(path: str, mode: str, cruise_speed_m_s: float | None):
 
 
 
+
 def file_design_plant(path: str):
     """The b / (s^2 + a1 s + a0) the tuning recipes design on for the vehicle file ``path`` (in its own mode): a
-    hull on a hinge's own linear model. A vertical-plane file has none yet: its pitch-only model (heave held, not
-    its acceleration) needs the forces behind the linearisation's accelerations, which only remus100's builder
-    knows how to take apart (:func:`auvmj.vehicle.prestero.pitch_only_tf`)."""
+    hull on a hinge's own linear model; a vertical-plane vehicle pitching alone, with surge and heave held
+    (:func:`auvmj.vehicle.vehicle_file.pitch_only_plant` of its own linearisation and mass matrix)."""
     from auvmj.inputs import mjcf_custom_text
     from auvmj.plant import PitchPlant
 
     model = vehicle_file_model(path, mjcf_custom_text(path, "auvmj_mode") or "realistic")
-    if not isinstance(model.plant, PitchPlant):
-        raise InputError(f"--vehicle {path}: the physical tuning designs on a pitch-only model, which a "
-                         "vertical-plane vehicle file does not give (yet): use --vehicle remus100, or a "
-                         "pitch_hinge file")
-    return model.plant
+    if isinstance(model.plant, PitchPlant):
+        return model.plant
+    from auvmj.vehicle import vehicle_file as vf
+    from auvmj.vehicle.remus100 import linearise_model
+
+    f = vf.read(path, "realistic")
+    return vf.pitch_only_plant(f, *linearise_model(f.model))

@@ -368,3 +368,39 @@ def hull_size(f: VehicleFile) -> tuple[float, float]:
     if int(m.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_CAPSULE):
         return 2.0 * float(size[1] + size[0]), 2.0 * float(size[0])
     return 2.0 * float(size[0]), 2.0 * float(max(size[1], size[2]))
+
+
+def body_mass_matrix(f: VehicleFile) -> np.ndarray:
+    """MuJoCo's mass matrix (rigid + armature) of a ``vertical_plane`` file in Prestero's (u, w down, q) at the
+    centre of buoyancy, at the trim pitch: J^T M J with J the map from (u, w, q) to the surge and heave slides'
+    and the pitch hinge's velocities (the slides world-fixed along their axes, the hinge at its station x_c on
+    the hull axis), as :func:`auvmj.vehicle.remus100.body_mass_matrix` for the builder's own design."""
+    m = f.model
+    d = trim_data(f)
+    full = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, full)
+    surge, heave, pitch = (_id(m, "joint", j) for j in ("surge", "heave", PITCH_JOINT))
+    x_c = float(m.jnt_pos[pitch][0])
+    theta = float(d.qpos[_qpos(m, PITCH_JOINT)])
+    ct, st = math.cos(theta), math.sin(theta)
+    slides = np.array([[m.jnt_axis[surge][0], m.jnt_axis[heave][0]], [m.jnt_axis[surge][2], m.jnt_axis[heave][2]]])
+    world = np.array([[ct, st, -x_c * st], [st, -ct, x_c * ct]])  # (x, z up) velocity of the point x_c per (u, w, q)
+    jac = np.zeros((m.nv, 3))
+    jac[[_dof(m, "surge"), _dof(m, "heave")]] = np.linalg.solve(slides, world)
+    jac[_dof(m, PITCH_JOINT), 2] = 1.0
+    return jac.T @ full @ jac
+
+
+def pitch_only_plant(f: VehicleFile, a: np.ndarray, b: np.ndarray):
+    """The b / (s^2 + a1 s + a0) of a ``vertical_plane`` file pitching alone (surge and heave held, not their
+    accelerations): the forces behind its linearisation ``a``, ``b`` (x = u, w, q, theta, depth; input the plane),
+    F = M (A, B) with its own mass matrix (:func:`body_mass_matrix`), pitch row over the pitch inertia. For
+    REMUS 100 the model a designer reading the vehicle as the paper did would identify, as
+    :func:`auvmj.vehicle.prestero.pitch_only_tf` is of Prestero's published coefficients."""
+    from auvmj.plant import PitchPlant
+
+    mass = body_mass_matrix(f)
+    forces, plane = mass @ a[:3], mass @ b[:3]
+    inertia = mass[2, 2]
+    return PitchPlant(b=float(plane[2, 0] / inertia), a1=float(-forces[2, 2] / inertia),
+                      a0=float(-forces[2, 3] / inertia))
