@@ -105,9 +105,9 @@ def run(args: argparse.Namespace) -> int:
     from auvmj.vehicle.plausibility import plausibility_report
 
     if args.vehicle.endswith(".xml"):
-        raise InputError(f"--vehicle {args.vehicle}: calibration solves the paper vehicle's hull terms for an identified "
-                         "plant (--num, --den) and writes a vehicle file; a vehicle file has no [plant] to calibrate "
-                         "to: it is a vehicle already (edit it, or fit it to a log with auvmj identify)")
+        raise InputError(f"--vehicle {args.vehicle}: calibration solves the paper vehicle's hull terms for an "
+                         "identified plant (--num, --den) and writes a vehicle file; a vehicle file has no [plant] to "
+                         "calibrate to: it is a vehicle already (edit it, or fit it to a log with auvmj identify)")
     if args.vehicle != "paper":
         raise InputError(f"--vehicle {args.vehicle}: calibration solves the paper vehicle's hull terms for an "
                          "identified plant b/(s^2 + a1 s + a0); a vehicle of its own has its own hydrodynamics "

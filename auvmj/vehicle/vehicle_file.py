@@ -160,7 +160,7 @@ def read(path: str, mode: str | None = None) -> VehicleFile:
         raise InputError(f"{label}: {MODE_TEXT} = {file_mode!r} must be {allowed} for a {kind} vehicle")
     if len(speed) != 1 or not (math.isfinite(speed[0]) and speed[0] > 0.0):
         raise InputError(f"{label}: {SPEED_NUMERIC} = {list(speed)} must be one speed > 0 (m/s)")
-    if file_mode == "ideal" and (servo is None or len(servo) != 2 or not all(math.isfinite(x) and x > 0.0 for x in servo)):
+    if file_mode == "ideal" and not (len(servo) == 2 and all(math.isfinite(x) and x > 0.0 for x in servo)):
         raise InputError(f"{label}: {SERVO_NUMERIC} = {list(servo)} must be a lag (s) and a rate limit (rad/s), "
                          "both > 0")
     has_servo = int(m.actuator_actnum[_id(m, "actuator", ACTUATOR)]) > 0
@@ -169,8 +169,9 @@ def read(path: str, mode: str | None = None) -> VehicleFile:
                          + ("has servo dynamics (an activation)" if has_servo else "has no servo dynamics (no "
                             "activation: the lag and rate limit of a realistic servo)"))
     if mode is not None and mode != file_mode:
-        raise InputError(f"{label} is {'an' if file_mode == 'ideal' else 'a'} {file_mode}-mode file (its <text name='{MODE_TEXT}'>), so it runs in "
-                         f"{file_mode} mode only, not {mode} (mode = \"{file_mode}\", --mode {file_mode})")
+        article = "an" if file_mode == "ideal" else "a"
+        raise InputError(f"{label} is {article} {file_mode}-mode file (its <text name='{MODE_TEXT}'>), so it runs "
+                         f"in {file_mode} mode only, not {mode} (mode = \"{file_mode}\", --mode {file_mode})")
     f = VehicleFile(path, text, m, kind, file_mode, float(speed[0]),
                     tuple(servo) if file_mode == "ideal" else None)
     _check_trim(f)
