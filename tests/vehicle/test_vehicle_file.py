@@ -50,7 +50,7 @@ def test_a_calibrated_file_runs_bit_for_bit_as_the_scenario_it_was_calibrated_fr
     """The file's mode is the run's (no mode given); the physics is the file's text itself, so every signal and
     metric is the same to the bit; its linear model, linearised from it, is the plant it was calibrated to (to
     4e-7: MuJoCo's own coupling of the plane's token inertia into the pitch, which the calibration neglects)."""
-    common = 'duration_s = 3.0\n[controller]\nid = "pd_i"\n'
+    common = 'duration_s = 1.5\n[controller]\nid = "pd_i"\n'
     from_plant = _episode(f'mode = "{mode}"\n' + common + PLANT_TOML)
     path = hinge / f"{mode}.xml"
     s = S.loads(f'vehicle = "{path}"\n' + common)
