@@ -163,6 +163,13 @@ def read(path: str, mode: str | None = None) -> VehicleFile:
     if file_mode == "ideal" and not (len(servo) == 2 and all(math.isfinite(x) and x > 0.0 for x in servo)):
         raise InputError(f"{label}: {SERVO_NUMERIC} = {list(servo)} must be a lag (s) and a rate limit (rad/s), "
                          "both > 0")
+    shapes = {"hull_shell": ("ellipsoid",) if kind == HINGE_KIND else ("capsule", "ellipsoid"),
+              "stern_plane_fins": ("box",)}
+    for geom, allowed in shapes.items():
+        shape = mujoco.mjtGeom(int(m.geom_type[_id(m, "geom", geom)])).name.removeprefix("mjGEOM_").lower()
+        if shape not in allowed:
+            raise InputError(f"{label}: its geom {geom!r} is a {shape}; the testbed reads its size as "
+                             f"{' or '.join(allowed)} ({kind}: the log's scene and the description draw it so)")
     has_servo = int(m.actuator_actnum[_id(m, "actuator", ACTUATOR)]) > 0
     if has_servo != (file_mode == "realistic"):
         raise InputError(f"{label}: {MODE_TEXT} = {file_mode!r} but its actuator {ACTUATOR!r} "

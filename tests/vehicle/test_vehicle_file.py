@@ -162,6 +162,8 @@ HINGE_BAD = {
                  "<numeric name='auvmj_cruise_speed_m_s'>"),
     "mode that is not the actuator's": (lambda t: _edit(t, 'data="realistic"', 'data="ideal"'),
                                         "<numeric name='auvmj_servo_nominal'>"),
+    "a box for a hull": (lambda t: _edit(t, 'type="ellipsoid"', 'type="box"'),
+                         "its geom 'hull_shell' is a box; the testbed reads its size as ellipsoid"),
     "tilted keyframe": (lambda t: _edit(t, 'qpos="0 0"', 'qpos="0.1 0"'), "is not a trim"),
 }
 
