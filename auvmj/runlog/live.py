@@ -1,8 +1,8 @@
 """The live view: a run's messages streamed to Foxglove or Lichtblick over WebSocket as it runs.
 
 ``auvmj run --live`` starts foxglove-sdk's WebSocket server (subprotocol ``foxglove.sdk.v1``) on
-its own :class:`foxglove.Context`, with the run log's three channels (``/tf``, ``/auv/scene``,
-``/auv/state``, :class:`auvmj.runlog.RunChannels`), advertised from the start. The run's
+its own :class:`foxglove.Context`, with the run log's four channels (``/tf``, ``/auv/scene``,
+``/auv/state``, ``/auv/trail``, :class:`auvmj.runlog.RunChannels`), advertised from the start. The run's
 :class:`~auvmj.runlog.RunMessages` (the log writer's, or one without a file) encodes each block of
 control steps once and logs the same bytes on the log's channels and on these, so the stream and
 the log carry the same messages. The server has a context of its own because the SDK cannot send a
@@ -34,7 +34,7 @@ slower than that loses the oldest (a fast run at ``realtime 0`` can do this).
 ``wait_for_client``: before the run, wait for a client's subscriptions, so that every message of
 every channel a client has subscribed when the run starts reaches it, from the log's t = 0 (a viewer's
 plots then start at 0 and draw the step where the log has it). A viewer subscribes channel by channel
-as its panels open (a message each), so the run starts once a client has subscribed to all three
+as its panels open (a message each), so the run starts once a client has subscribed to all four
 channels, or once :data:`SUBSCRIPTIONS_SETTLE_S` of wall time has passed since the last subscription
 of any client; with a time limit (``wait_for_client`` a number of seconds) no subscription by then is
 an :class:`~auvmj.errors.AuvmjError` (exit 2, one line). After the run, keep serving until every
@@ -57,7 +57,7 @@ import time
 import warnings
 
 from auvmj.errors import AuvmjError, AuvmjWarning, InputError
-from auvmj.runlog.format import TOPIC_SCENE, TOPIC_STATE, TOPIC_TF
+from auvmj.runlog.format import TOPIC_SCENE, TOPIC_STATE, TOPIC_TF, TOPIC_TRAIL
 from auvmj.runlog.write import RunChannels, RunMessages
 
 DEFAULT_HOST = "127.0.0.1"
@@ -66,8 +66,8 @@ SUBPROTOCOL = "foxglove.sdk.v1"
 FRAME_S = 1 / 60  # the stream goes out in frames of about this much wall time
 SCENE_EVERY_S = 1.0  # during the run the scene goes out again after this much wall time
 BACKLOG_MESSAGES = 1 << 16  # per client: 2 messages per control step, 32768 steps
-SUBSCRIPTIONS_SETTLE_S = 0.5  # wall time after a client's last subscription before the run starts without all three
-TOPICS = (TOPIC_TF, TOPIC_SCENE, TOPIC_STATE)
+SUBSCRIPTIONS_SETTLE_S = 0.5  # wall time after a client's last subscription before the run starts without all four
+TOPICS = (TOPIC_TF, TOPIC_SCENE, TOPIC_STATE, TOPIC_TRAIL)
 _POLL_S = 0.1  # how often a wait looks up from its condition (Ctrl-C is handled between looks)
 _SDK_LOG = "foxglove"  # the SDK's loggers: foxglove.websocket.server, foxglove.websocket.connected_client.poller, ...
 _HANDSHAKE_FAILED = re.compile(r"Dropping client (\S+): handshake failed")

@@ -10,8 +10,8 @@ and what is wrong; a missing or unreadable path is an :class:`~auvmj.errors.Inpu
 
 Memory: the file is never loaded whole. The CRCs are computed over 1 MiB reads, the mcap reader
 reads one chunk at a time, and the state messages are decoded in batches of :data:`DECODE_BATCH`
-into arrays sized from the file's statistics, so the memory is the decoded arrays (64 bytes per
-control step) plus a chunk; ``benchmarks/bench_replay_memory.py`` measures it.
+into arrays sized from the file's statistics, so the memory is the decoded arrays (8 bytes per
+state field and 8 for the time per control step: 112 bytes in version 3, 80 in 2) plus a chunk; ``benchmarks/bench_replay_memory.py`` measures it.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from auvmj.inputs import open_regular
 from auvmj.runlog.format import (
     FORMAT_FIELDS,
     LOG_FORMAT,
+    META_INPUTS,
     META_LOG,
     META_METRICS,
     META_STATUS,
@@ -71,7 +72,14 @@ class RunLog:
     theta_measured: np.ndarray | None = None  # rad
     q_measured: np.ndarray | None = None  # rad/s
     disturbance_Nm: np.ndarray | None = None  # N m
+    # Since format 3 (None before): the vehicle's motion through the water.
+    x_m: np.ndarray | None = None  # m along the track from the start
+    depth_m: np.ndarray | None = None  # m from the trim depth, positive down
+    speed_m_s: np.ndarray | None = None  # m/s through the water
+    alpha: np.ndarray | None = None  # rad, angle of attack
     format: str = LOG_FORMAT
+    # The files the run read (auvmj.inputs): what -> (sha256, path), checked wherever the record is
+    inputs: dict[str, tuple[str, str]] = field(default_factory=dict, repr=False)
 
     @property
     def steps(self) -> int:
@@ -280,6 +288,20 @@ def _int_field(path: Path, record: dict[str, str], key: str) -> int:
 
 
 _WHAT, _EXPECTED = "run log", "an MCAP file"
+_HEX = frozenset("0123456789abcdef")
+
+
+def _inputs(path: Path, record: dict[str, str]) -> dict[str, tuple[str, str]]:
+    """The ``auvmj.inputs`` record as what -> (sha256, path): each value 64 hexadecimal digits, a space,
+    an absolute path (the writer's form); anything else is an edited or foreign log."""
+    out = {}
+    for what, entry in sorted(record.items()):
+        digest, _, file = entry.partition(" ")
+        if len(digest) != 64 or not set(digest) <= _HEX or not file.startswith("/"):
+            raise _fail(path, f"has an {META_INPUTS!r} record whose {what!r} is {entry[:100]!r}; expected 64 hexadecimal "
+                              "digits of a SHA-256, a space and the file's absolute path")
+        out[what] = (digest, file)
+    return out
 
 
 def read_status(path: str | os.PathLike) -> dict[str, str] | None:
@@ -298,7 +320,7 @@ def read_status(path: str | os.PathLike) -> dict[str, str] | None:
             records = {r.name: dict(r.metadata) for r in reader.iter_metadata() if r.name in (META_LOG, META_STATUS)}
     except Exception:
         return None
-    if records.get(META_LOG, {}).get("format") != LOG_FORMAT:
+    if records.get(META_LOG, {}).get("format") not in FORMAT_FIELDS:
         return None
     return records.get(META_STATUS)
 
@@ -324,7 +346,9 @@ def _checked_log(p: Path, f, records: _Records) -> RunLog:
         raise _fail(p, f"is not an auvmj run log: it has no {META_LOG!r} metadata record")
     log_format = log_record.get("format")
     if log_format not in FORMAT_FIELDS:
-        raise _fail(p, f"has log format {log_format!r}; this auvmj reads {' and '.join(map(repr, FORMAT_FIELDS))}")
+        known = list(map(repr, FORMAT_FIELDS))
+        raise _fail(p, f"has log format {str(log_format)[:100]!r}; this auvmj reads {', '.join(known[:-1])} and "
+                       f"{known[-1]}")
     fields = FORMAT_FIELDS[log_format]
     status_record = meta.get(META_STATUS)
     if status_record is None:
@@ -333,6 +357,7 @@ def _checked_log(p: Path, f, records: _Records) -> RunLog:
     if status not in (STATUS_COMPLETE, STATUS_INCOMPLETE):
         raise _fail(p, f"has status {status!r}; expected {STATUS_COMPLETE!r} or {STATUS_INCOMPLETE!r}")
     steps = _int_field(p, status_record, "steps")
+    inputs = _inputs(p, meta.get(META_INPUTS, {}))
 
     if steps and records.state_channel is None:
         raise _fail(p, f"records {steps} steps but has no {TOPIC_STATE} channel")
@@ -366,5 +391,6 @@ def _checked_log(p: Path, f, records: _Records) -> RunLog:
         metadata=meta,
         metrics=_decode_metrics(p, meta.get(META_METRICS, {})),
         format=log_format,
+        inputs=inputs,
         **signals,
     )

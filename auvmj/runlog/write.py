@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import os
 import platform
 from array import array
@@ -19,7 +20,7 @@ import numpy as np
 from auvmj.errors import InputError, OutputError
 from auvmj.interrupts import deferred
 from auvmj.outputs import check_output_file, output_error, temporary_file
-from auvmj.runlog.encode import encode_states, encode_transforms, scene_update
+from auvmj.runlog.encode import encode_states, encode_transforms, scene_update, trail_update
 from auvmj.runlog.format import (
     DEFAULT_BLOCK_STEPS,
     FRAME_HULL,
@@ -39,6 +40,10 @@ from auvmj.runlog.format import (
     TOPIC_SCENE,
     TOPIC_STATE,
     TOPIC_TF,
+    TOPIC_TRAIL,
+    TRAIL_EVERY_S,
+    TRAIL_MAX_POINTS,
+    TRAIL_SAMPLE_S,
     VERSIONED_PACKAGES,
     WRITER_RECORDS,
     LogGeometry,
@@ -158,7 +163,7 @@ logging.getLogger("foxglove.log_sink_set").addFilter(_SdkWriteWarnings())
 
 
 class RunChannels:
-    """The run's three channels on one :class:`foxglove.Context`: every sink of that context (an MCAP
+    """The run's four channels on one :class:`foxglove.Context`: every sink of that context (an MCAP
     file, a WebSocket server) gets what is logged on them. Made in the order the file numbers them."""
 
     def __init__(self, context) -> None:
@@ -171,6 +176,7 @@ class RunChannels:
         )
         self.state = foxglove.Channel(TOPIC_STATE, schema=state_json_schema(), context=context)
         self.scene = SceneUpdateChannel(TOPIC_SCENE, context=context)
+        self.trail = SceneUpdateChannel(TOPIC_TRAIL, context=context)
 
     def log_scene(self, geometry: LogGeometry, log_time: int = 0) -> None:
         """The hull and the stern plane (:func:`scene_update`), at ``log_time`` (ns)."""
@@ -179,15 +185,17 @@ class RunChannels:
 
     def close(self) -> None:
         with deferred():
-            for channel in (self.tf, self.state):
+            for channel in (self.tf, self.state, self.trail):
                 channel.close()
 
 
 class RunMessages:
     """A run's ``/tf`` and ``/auv/state`` messages: one per control step, buffered, encoded a block at
     a time (:func:`encode_transforms`, :func:`encode_states`) and logged, the same bytes, on every
-    :class:`RunChannels` added (the log file's, the live view's). Without a file (``auvmj run --live``
-    alone) it is used as it is; :class:`RunLogWriter` is one with a file.
+    :class:`RunChannels` added (the log file's, the live view's), with the ``/auv/trail`` updates in
+    between at their times (:func:`trail_update`; the trail's samples are taken by simulated time, so
+    the messages do not depend on where blocks end). Without a file (``auvmj run --live`` alone) it is
+    used as it is; :class:`RunLogWriter` is one with a file.
     """
 
     def __init__(self, geometry: LogGeometry, *, block_steps: int = DEFAULT_BLOCK_STEPS) -> None:
@@ -204,6 +212,14 @@ class RunMessages:
         self._closed = False
         self._targets: list[tuple[RunChannels, Callable[[int], None] | None]] = []
         self._sink: _Sink | None = None  # a file whose first failed write stops a block (RunLogWriter)
+        # The trail: (t_ns, x, z) samples of the path (world frame, m), the next times to sample and to send
+        self._trail: list[tuple[int, float, float]] = []
+        self._trail_sample_ns = round(TRAIL_SAMPLE_S * NS_PER_S)
+        self._trail_every_ns = round(TRAIL_EVERY_S * NS_PER_S)
+        self._next_sample_ns = 0
+        self._next_trail_ns = 0
+        self._trail_sent_ns = -1  # time of the last trail message
+        self._last_position: tuple[float, float] | None = None  # (x, z) at the last step sent
 
     def add_channels(self, channels: RunChannels, clock: Callable[[int], None] | None = None) -> None:
         """Log every message from now on on ``channels`` too; ``clock(t_ns)``, if given, is called
@@ -233,10 +249,16 @@ class RunMessages:
         theta_measured: float | None = None,
         q_measured: float | None = None,
         disturbance_Nm: float = 0.0,
+        x_m: float = 0.0,
+        depth_m: float = 0.0,
+        speed_m_s: float = math.nan,
+        alpha: float = math.nan,
     ) -> None:
         """Record one control step: simulated time (s), angles (rad), pitch rate q (rad/s), the
-        measurements the controller saw (default: the truth, perfect sensors) and the disturbance
-        moment (N m).
+        measurements the controller saw (default: the truth, perfect sensors), the disturbance
+        moment (N m) and the vehicle's motion: distance along the track (m), depth from trim (m,
+        positive down), speed through the water (m/s) and angle of attack (rad) (default: still at
+        the start, speed and angle of attack unknown, logged as null).
 
         Cheap: values are only buffered; times are checked (finite, >= 0, non-decreasing) when the
         block is encoded, every ``block_steps`` steps and at the end. The log keeps the time as
@@ -247,7 +269,7 @@ class RunMessages:
         buffer = self._buffer
         buffer.extend((t_s, theta, theta_ref, q, delta_cmd, delta, error,
                        theta if theta_measured is None else theta_measured, q if q_measured is None else q_measured,
-                       disturbance_Nm))
+                       disturbance_Nm, x_m, depth_m, speed_m_s, alpha))
         if len(buffer) >= self._block_values:
             self.flush()
 
@@ -277,27 +299,76 @@ class RunMessages:
         state = block[:, 1:]
         theta = state[:, STATE_FIELDS.index("theta")]
         delta = state[:, STATE_FIELDS.index("delta")]
-        transforms = encode_transforms(time_ns, theta, delta, self.geometry)
+        x = state[:, STATE_FIELDS.index("x_m")]
+        z = -(self.geometry.trim_depth + state[:, STATE_FIELDS.index("depth_m")])  # world z, up
+        transforms = encode_transforms(time_ns, theta, delta, self.geometry, x, z)
         states = encode_states(state)
+        trails = self._trail_messages(time_ns, x, z)
         sink = self._sink
+        times = time_ns.tolist()
+        ends = [k + 1 for k, _ in trails] + [len(times)]  # steps up to each trail message, then the rest
         with deferred():  # a signal waits for the end of the block (tens of ms)
             for channels, clock in self._targets:
                 if clock is not None:
                     clock(int(time_ns[0]))
                 log_tf, log_state = channels.tf.base.log, channels.state.base.log
-                for ns, tf_msg, state_msg in zip(time_ns.tolist(), transforms, states):
-                    log_tf(tf_msg, ns)
-                    log_state(state_msg, ns)
+                start = 0
+                for end, trail in zip(ends, [*trails, None]):
+                    for ns, tf_msg, state_msg in zip(times[start:end], transforms[start:end], states[start:end]):
+                        log_tf(tf_msg, ns)
+                        log_state(state_msg, ns)
+                        if sink is not None and sink.error is not None:
+                            break
                     if sink is not None and sink.error is not None:
                         break
+                    if trail is not None:
+                        channels.trail.log(trail[1], log_time=times[trail[0]])
+                    start = end
         self._steps += len(states)
         self._last_ns = int(time_ns[-1])
+        self._last_position = (float(x[-1]), float(z[-1]))
+
+    def _trail_messages(self, time_ns: np.ndarray, x: np.ndarray, z: np.ndarray) -> list[tuple[int, object]]:
+        """Sample the path in this block and make its trail messages: [(step in the block, message)]."""
+        out = []
+        n = time_ns.size
+        while True:
+            due = min(self._next_sample_ns, self._next_trail_ns)
+            k = int(np.searchsorted(time_ns, due, side="left"))  # the first step at or after it
+            if k >= n:
+                return out
+            t = int(time_ns[k])
+            if t >= self._next_sample_ns:
+                self._trail.append((t, float(x[k]), float(z[k])))
+                if len(self._trail) > TRAIL_MAX_POINTS:  # twice as sparse (the newest is kept: the count is odd)
+                    self._trail = self._trail[::2]
+                    self._trail_sample_ns *= 2
+                self._next_sample_ns = (t // self._trail_sample_ns + 1) * self._trail_sample_ns
+            if t >= self._next_trail_ns:
+                out.append((k, self._trail_update(t, float(x[k]), float(z[k]))))
+                self._next_trail_ns = (t // self._trail_every_ns + 1) * self._trail_every_ns
+
+    def _trail_update(self, t: int, x: float, z: float) -> object:
+        """The trail message at ``t`` (ns), the vehicle at ``(x, z)``: the samples so far and that point."""
+        points = self._trail if self._trail and self._trail[-1][0] == t else [*self._trail, (t, x, z)]
+        self._trail_sent_ns = t
+        return trail_update(t, [p[1] for p in points], [p[2] for p in points], self.geometry)
+
+    def _end_trail(self) -> None:
+        """The trail message at the last step sent, unless one went out then (the path to its end)."""
+        if self._last_position is None or self._trail_sent_ns == self._last_ns:
+            return
+        message = self._trail_update(self._last_ns, *self._last_position)
+        with deferred():
+            for channels, _ in self._targets:
+                channels.trail.log(message, log_time=self._last_ns)
 
     def finish(self, metrics: Mapping[str, object]) -> None:
         """Send the remaining steps; no more after this (``metrics`` are for a file, see RunLogWriter)."""
         if self._finished or self._closed:
             raise RuntimeError(f"{type(self).__name__}.finish() called twice or after the log was closed")
         self.flush()
+        self._end_trail()
         self._finished = True
 
     def __enter__(self) -> RunMessages:
@@ -359,8 +430,13 @@ class RunLogWriter(RunMessages):
                     self._writer.write_metadata(name, record)
                 self._channels.log_scene(geometry, log_time=0)
             self._check_writes()
-        except BaseException:
+        except BaseException as exc:
+            # With (almost) no byte free the SDK raises RuntimeError ("MCAP error: I/O error") from its
+            # first writes instead of logging: the sink holds the real cause, reported as every write error is
+            failed = self._sink.error if self._sink is not None and isinstance(exc, Exception) else None
             self._discard()
+            if failed is not None and not isinstance(exc, OutputError):
+                raise output_error(self.path, failed, "the log") from None
             raise
 
     def _log_record(self) -> dict[str, str]:
@@ -388,8 +464,15 @@ class RunLogWriter(RunMessages):
             raise output_error(self.path, self._sink.error, "the log")
 
     def _write_end(self, metrics: dict[str, str] | None, error: str | None) -> None:
-        with deferred():
-            self._write_records(metrics, error)
+        """The trail's last message, the metrics and the status; an OutputError if a write failed (the SDK
+        raises from a metadata write that failed rather than logging it)."""
+        try:
+            self._end_trail()
+            with deferred():
+                self._write_records(metrics, error)
+        except Exception:
+            self._check_writes()
+            raise
         self._check_writes()
 
     def _write_records(self, metrics: dict[str, str] | None, error: str | None) -> None:

@@ -135,6 +135,13 @@ def log_geometry(vehicle, m: mujoco.MjModel) -> LogGeometry:
 
     hinge_x, _, hinge_z = vehicle.stern_plane_hinge_pos_m
     chord_half, span_half, thickness_half = vehicle.stern_plane_half_size_m
+    depth = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "depth")  # a vehicle free in heave knows its depth
+    trim_depth = 0.0
+    if depth >= 0 and (key := mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "trim")) >= 0:
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, key)
+        mujoco.mj_forward(m, d)
+        trim_depth = max(0.0, float(d.sensordata[m.sensor_adr[depth] + 2]))
     return LogGeometry(
         hull_length=vehicle.hull_length_m,
         hull_diameter=vehicle.hull_diameter_m,
@@ -145,7 +152,15 @@ def log_geometry(vehicle, m: mujoco.MjModel) -> LogGeometry:
         plane_thickness=2 * thickness_half,
         pitch_axis_y=axis_y(PITCH_JOINT),
         plane_axis_y=axis_y(HINGE_JOINT),
+        trim_depth=trim_depth,
     )
+
+
+def nominal_motion(t_s: float, theta: float, speed_m_s: float) -> tuple[float, float, float, float]:
+    """The log's motion of the paper's hull on a hinge, which does not move: drawn advancing along x at its
+    nominal speed at constant depth, ``(x, depth, speed, alpha)`` = (speed t, 0, speed, theta), the angle of
+    attack of a hull pitched by theta in a horizontal flow (m, m, m/s, rad)."""
+    return speed_m_s * t_s, 0.0, speed_m_s, theta
 
 
 def _run_metadata(config: EpisodeConfig, controller: Controller, rate: float, dt: float, model) -> dict:
@@ -174,8 +189,11 @@ def _run_metadata(config: EpisodeConfig, controller: Controller, rate: float, dt
             "deflection_limit_rad": repr(float(model.deflection_limit_rad)),
             "rate_limit_rad_s": repr(float(model.vehicle.servo.rate_limit_rad_s)) if config.mode == "realistic"
             else "none",
-            # the paper's vehicle is the default and its logs stay as they were; another is named
-            **({"vehicle": model.name} if getattr(model, "name", None) is not None else {}),
+            "vehicle": getattr(model, "name", None) or "paper",
+            # how the log's x_m, depth_m, speed_m_s and alpha were obtained (auvmj.runlog.format)
+            "motion": "simulated" if getattr(model, "name", None) is not None else
+            f"nominal: a hull on a hinge, drawn advancing at {float(model.vehicle.forward_speed_m_s)!r} m/s at "
+            "constant depth",
         },
         **({"auvmj.scenario": {"toml": config.scenario.to_toml()}} if config.scenario is not None else {}),
         # the files the scenario read, by content: a run repeated from the log refuses one that changed
@@ -367,6 +385,13 @@ class EpisodeRunner:
             if live is not None:
                 live.attach(log)
                 pace = live.pace
+            nominal_speed = float(model.vehicle.forward_speed_m_s)
+            moves = physics.has_depth
+
+            def motion(k: int) -> tuple[float, float, float, float]:
+                """The log's (x, depth, speed, alpha) at control step k (m, m, m/s, rad)."""
+                return physics.motion() if moves else nominal_motion(k * period, observed["theta"][k], nominal_speed)
+
             try:
                 while not timestep.last():
                     obs = timestep.observation
@@ -376,7 +401,7 @@ class EpisodeRunner:
                     if log is not None:
                         theta = observed["theta"][k]
                         log.log_step(k * period, theta, ref, observed["q"][k], u, float(obs["stern_plane_angle"][0]),
-                                     ref - theta, theta_m, q_m, moment_at(k))
+                                     ref - theta, theta_m, q_m, moment_at(k), *motion(k))
                         if pace is not None:
                             pace(k * period)
                     action[0] = u if exogenous is None else exogenous(k, u)
@@ -393,7 +418,7 @@ class EpisodeRunner:
                 theta = observed["theta"][k]
                 log.log_step(k * period, theta, ref, observed["q"][k], float(action[0]),
                              float(obs["stern_plane_angle"][0]), ref - theta, observed["theta_measured"][k],
-                             observed["q_measured"][k], moment_at(k))
+                             observed["q_measured"][k], moment_at(k), *motion(k))
             signals = recorder.view()
             reference = task.reference_at(signals["t"])
             if depth_loop is not None:  # the outer loop's pitch command, held over each control period
@@ -471,10 +496,11 @@ def write_episode_log(episode: Episode, path: str | Path, *, model=None, overwri
     geometry = log_geometry(model.vehicle, mujoco.MjModel.from_xml_string(model.xml))
     with contextlib.ExitStack() as owned:
         log = enter_held(owned, lambda: RunLogWriter(path, geometry=geometry, metadata=metadata, overwrite=overwrite))
+        speed = float(model.vehicle.forward_speed_m_s)  # the batched engine runs the paper's hull on a hinge
         for k, i in enumerate(range(0, s["t"].size, n)):
             theta, ref = float(s["theta"][i]), task.reference(float(s["t"][i]))
             log.log_step(k * period, theta, ref, float(s["q"][i]), float(s["delta_cmd"][i]), float(s["delta"][i]),
-                         ref - theta)
+                         ref - theta, None, None, 0.0, *nominal_motion(k * period, theta, speed))
         tracking = episode.tracking
         if tracking is None:
             tracking = episode_tracking(config, model, {**s, "theta_ref": task.reference_at(s["t"])})

@@ -174,12 +174,15 @@ class PitchPhysics(dm_mujoco.Physics):
         velocity = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "body_velocity")
         self._depth_adr = int(m.sensor_adr[depth]) + 2 if depth >= 0 else None
         self._velocity_adr = int(m.sensor_adr[velocity]) if velocity >= 0 else None
+        self._velocity_site = int(m.sensor_objid[velocity]) if velocity >= 0 else None
         self.trim_depth = 0.0
+        self.trim_x = 0.0  # the depth sensor's x (m along world x) at trim: the log's track starts there
         if self._depth_adr is not None and key >= 0:
             scratch = mujoco.MjData(m)
             mujoco.mj_resetDataKeyframe(m, scratch, key)
             mujoco.mj_forward(m, scratch)
             self.trim_depth = float(scratch.sensordata[self._depth_adr])
+            self.trim_x = float(scratch.sensordata[self._depth_adr - 2])
         self._warning_counts = self.data.ptr.warning.number  # a live view; zeroed by every reset
 
     # Named accessors (SNAME: theta pitch, q pitch rate, delta_s stern-plane angle).
@@ -217,6 +220,24 @@ class PitchPhysics(dm_mujoco.Physics):
             return math.nan
         v = self.data.sensordata
         return math.atan2(-float(v[self._velocity_adr + 2]), float(v[self._velocity_adr]))
+
+    def motion(self) -> tuple[float, float, float, float]:
+        """What the run log records of a vehicle free in surge and heave (REMUS 100), from its sensors:
+        ``(x, depth, speed, alpha)``: the centre of buoyancy's distance along world x from its trim position
+        (m) and its depth from the trim depth (m, positive down), its speed through the water (m/s) and the
+        angle of attack (rad, positive with the flow from below), both of the velocity relative to the water
+        (the body velocity less ``opt.wind``, through which the waves' orbital velocity acts), in the hull
+        frame. Reads the state only; nan for the paper's hull on a hinge, which has none of it."""
+        if self._depth_adr is None or self._velocity_adr is None:
+            return math.nan, math.nan, math.nan, math.nan
+        v, r, wind = self.data.sensordata, self.data.site_xmat[self._velocity_site], self.model.opt.wind
+        i = self._velocity_adr
+        # water velocity in the hull (site) frame: R^T wind, R row-major
+        u = float(v[i]) - (r[0] * wind[0] + r[3] * wind[1] + r[6] * wind[2])
+        sway = float(v[i + 1]) - (r[1] * wind[0] + r[4] * wind[1] + r[7] * wind[2])
+        w_up = float(v[i + 2]) - (r[2] * wind[0] + r[5] * wind[1] + r[8] * wind[2])
+        x = float(v[self._depth_adr - 2]) - self.trim_x
+        return x, self.depth(), math.sqrt(u * u + sway * sway + w_up * w_up), math.atan2(-w_up, u)
 
     def stern_plane_command(self) -> float:
         """Commanded stern-plane deflection (rad) from its trim angle, as written to the actuator."""

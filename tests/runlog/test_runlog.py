@@ -126,7 +126,7 @@ def test_channels_use_foxglove_schemas_and_a_json_schema(small_log):
     with open(small_log, "rb") as f:
         summary = make_reader(f).get_summary()
     channels = {c.topic: (c, summary.schemas[c.schema_id]) for c in summary.channels.values()}
-    assert set(channels) == {"/tf", "/auv/scene", "/auv/state"}
+    assert set(channels) == {"/tf", "/auv/scene", "/auv/state", "/auv/trail"}
     tf_channel, tf_schema = channels["/tf"]
     assert (tf_channel.message_encoding, tf_schema.name, tf_schema.encoding) == (
         "protobuf", "foxglove.FrameTransforms", "protobuf",
@@ -135,6 +135,8 @@ def test_channels_use_foxglove_schemas_and_a_json_schema(small_log):
     scene_channel, scene_schema = channels["/auv/scene"]
     assert (scene_channel.message_encoding, scene_schema.name) == ("protobuf", "foxglove.SceneUpdate")
     assert scene_schema.data == SceneUpdate.get_schema().data
+    trail_channel, trail_schema = channels["/auv/trail"]
+    assert (trail_channel.message_encoding, trail_schema.name) == ("protobuf", "foxglove.SceneUpdate")
     state_channel, state_schema = channels["/auv/state"]
     assert (state_channel.message_encoding, state_schema.encoding) == ("json", "jsonschema")
     schema = json.loads(state_schema.data)
@@ -160,15 +162,19 @@ def test_transforms_equal_the_sdks_own_encoding():
     theta = np.linspace(-0.5, 0.5, time_ns.size)
     delta = np.linspace(0.4, -0.4, time_ns.size)
     delta[3] = 0.0
+    # the hull's translation (version 3): zero, -0.0 (both left out, as proto3 does), large, NaN, each of x and z
+    x = np.array([0.0, 1.5, -0.0, 0.0, 1e300, 2.0, math.nan, 0.0, -3.25, 7.0])
+    z = np.array([0.0, 0.0, -5.0, -0.0, -1e-300, -0.0, 0.5, math.nan, 0.0, -12.0])
     geometry = LogGeometry(**{**GEOMETRY.__dict__, "pitch_axis_y": -1.0})
     decoded = _frame_transforms_class()
-    for k, data in enumerate(encode_transforms(time_ns, theta, delta, geometry)):
+    for k, data in enumerate(encode_transforms(time_ns, theta, delta, geometry, x, z)):
         ts = Timestamp(int(time_ns[k] // 10**9), int(time_ns[k] % 10**9))
         hull_y, plane_y = -np.sin(0.5 * theta[k]), np.sin(0.5 * delta[k])
         sdk = FrameTransforms(
             transforms=[
                 FrameTransform(
-                    timestamp=ts, parent_frame_id="world", child_frame_id="hull", translation=Vector3(),
+                    timestamp=ts, parent_frame_id="world", child_frame_id="hull",
+                    translation=Vector3(x=float(x[k]), y=0.0, z=float(z[k])),
                     rotation=Quaternion(x=0.0, y=float(hull_y), z=0.0, w=float(np.cos(0.5 * theta[k]))),
                 ),
                 FrameTransform(
@@ -178,7 +184,14 @@ def test_transforms_equal_the_sdks_own_encoding():
                 ),
             ]
         ).encode()
-        assert decoded.FromString(data) == decoded.FromString(sdk), f"step {k}, t = {time_ns[k]} ns"
+        ours, theirs = decoded.FromString(data), decoded.FromString(sdk)
+        if math.isnan(x[k]) or math.isnan(z[k]):  # NaN != NaN: compare the bytes of the translation
+            assert ours.transforms[0].translation.SerializeToString() == theirs.transforms[0].translation.SerializeToString()
+            ours.transforms[0].ClearField("translation")
+            theirs.transforms[0].ClearField("translation")
+        assert ours == theirs, f"step {k}, t = {time_ns[k]} ns"
+    assert encode_transforms(time_ns, theta, delta, geometry) == encode_transforms(  # no translation: (0, 0)
+        time_ns, theta, delta, geometry, np.zeros(time_ns.size), np.zeros(time_ns.size))
 
 
 def test_scene_has_hull_and_plane_once_at_time_zero_forever(small_log):
@@ -205,13 +218,75 @@ def test_scene_has_hull_and_plane_once_at_time_zero_forever(small_log):
     assert cube.pose.position.x == GEOMETRY.plane_center_x
 
 
+def _trail_messages(path: Path) -> list:
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        return [(m.log_time, scene) for _, _, m, scene in reader.iter_decoded_messages(topics=["/auv/trail"])]
+
+
+@pytest.mark.parametrize("trim_depth", [0.0, 5.0])
+def test_the_trail_is_the_path_so_far_with_a_grid_and_the_surface_when_the_depth_is_known(tmp_path, trim_depth):
+    """25 s at 100 Hz of a vehicle at 1.5 m/s weaving 0.5 m in depth: a trail message at t = 0, every
+    0.5 s and at the end, each the whole path so far (the latest is all a viewer that seeks needs), sampled
+    every 0.1 s until 200 points, then every 0.2 s; the transforms carry the same positions."""
+    from auvmj.runlog.format import GRID_M, GRID_Y_M, TRAIL_MAX_POINTS
+
+    t = np.arange(2501) * 0.01
+    t[-1] = 25.003  # a last step off the 0.5 s grid: the trail still ends there
+    x, depth = 1.5 * t, 0.5 * np.sin(0.4 * t)
+    values = np.zeros((t.size, len(STATE_FIELDS)))
+    values[:, STATE_FIELDS.index("x_m")], values[:, STATE_FIELDS.index("depth_m")] = x, depth
+    geometry = LogGeometry(**{**GEOMETRY.__dict__, "trim_depth": trim_depth})
+    with RunLogWriter(tmp_path / "run.mcap", geometry=geometry, metadata=METADATA, block_steps=333) as log:
+        for k in range(t.size):
+            log.log_step(t[k], *values[k])
+        path = log.finish({})
+    trails = _trail_messages(path)
+    times = [ns for ns, _ in trails]
+    assert times == [k * 500_000_000 for k in range(50)] + [25_003_000_000]  # the last: the first step after 25 s
+    z = -(trim_depth + depth)  # world z (up); the world's origin at the surface when it is known
+    for ns, scene in trails:
+        entities = {e.id: e for e in scene.entities}
+        assert set(entities) == ({"trail", "grid", "surface"} if trim_depth else {"trail", "grid"})
+        assert all(e.frame_id == "world" and not e.frame_locked for e in entities.values())
+        points = [(p.x, p.y, p.z) for p in entities["trail"].lines[0].points]
+        now = int(np.flatnonzero(np.rint(t * 1e9) == ns)[0])
+        assert points[-1] == (x[now], 0.0, z[now])  # ends where the vehicle is
+        assert len(points) <= TRAIL_MAX_POINTS + 1
+        every = 10 if ns < 20_000_000_000 else 20  # steps between samples: at 20 s the 201st sample halves them
+        steps = [k for k in range(0, now + 1, every)]
+        steps += [] if steps[-1] == now else [now]
+        assert points == [(x[k], 0.0, z[k]) for k in steps], ns
+        grid = [(p.x, p.y, p.z) for p in entities["grid"].lines[0].points]
+        assert all(gy == GRID_Y_M for _, gy, _ in grid)
+        xs, zs = {gx for gx, _, _ in grid}, {gz for _, _, gz in grid}
+        assert min(xs) <= x[now] - 5 and max(xs) >= x[now] + 5 and min(zs) <= z[now] - 2
+        assert all(v / GRID_M == round(v / GRID_M) for v in xs | zs)  # fixed in the world, not in the vehicle
+        if trim_depth:
+            assert max(zs) <= 0.0  # no grid in the air
+            assert entities["surface"].cubes[0].pose.position.z == 0.0
+        else:
+            assert max(zs) >= z[now] + 2
+    log = read_run_log(path)
+    np.testing.assert_array_equal(log.x_m, x)
+    np.testing.assert_array_equal(log.depth_m, depth)
+    # a writer not given the motion: still at the start, speed and angle of attack unknown (null, read as NaN)
+    with RunLogWriter(tmp_path / "still.mcap", geometry=geometry, metadata=METADATA) as still:
+        still.log_step(0.0, *([0.1] * 6))
+        log = read_run_log(still.finish({}))
+    assert (log.x_m[0], log.depth_m[0]) == (0.0, 0.0) and np.isnan(log.speed_m_s[0]) and np.isnan(log.alpha[0])
+
+
 def test_metadata_records_in_a_fixed_order_with_versions(small_log):
     log = read_run_log(small_log)
     assert list(log.metadata) == [
         "auvmj.log", "auvmj.versions", "auvmj.calibration", "auvmj.model", "auvmj.run", "auvmj.metrics",
         "auvmj.status",
     ]
-    assert log.metadata["auvmj.log"]["format"] == "auvmj-runlog/2"
+    assert log.metadata["auvmj.log"]["format"] == "auvmj-runlog/3"
     assert log.metadata["auvmj.log"]["geometry.hinge_x"] == repr(GEOMETRY.hinge_x)
     versions = log.metadata["auvmj.versions"]
     assert versions["numpy"] == importlib_metadata.version("numpy")
