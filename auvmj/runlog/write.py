@@ -119,8 +119,10 @@ def _metrics_record(metrics: Mapping[str, object]) -> dict[str, str]:
 
 
 class _Sink:
-    """The file the SDK writes through. The SDK only logs a failed write and carries on, so the
-    first OSError is kept here, with its errno, for :class:`RunLogWriter` to stop on."""
+    """The file the SDK writes through. The SDK only logs a failed write and carries on (or, from its
+    first records, raises a RuntimeError that does not say why), so the first OSError of a write, a
+    flush or a seek (which writes the buffer first) is kept here, with its errno, for
+    :class:`RunLogWriter` to stop on."""
 
     def __init__(self, file) -> None:
         self.file = file
@@ -134,7 +136,11 @@ class _Sink:
             raise
 
     def seek(self, offset: int, whence: int = 0) -> int:
-        return self.file.seek(offset, whence)
+        try:  # a buffered file writes what it holds before it seeks: a full disk shows here first
+            return self.file.seek(offset, whence)
+        except OSError as exc:
+            self._failed(exc)
+            raise
 
     def flush(self) -> None:
         try:

@@ -151,17 +151,78 @@ def test_a_full_disk_stops_the_writer_at_the_first_failed_write(full_disk, caplo
     assert not [r for r in caplog.records if r.name.startswith("foxglove")]  # no SDK warning per message
 
 
-@pytest.mark.skipif(sys.platform != "linux", reason="RLIMIT_FSIZE behaviour is Linux's")
-def test_a_file_size_limit_is_one_line_and_exit_2_without_root(tmp_path):
-    # EFBIG from RLIMIT_FSIZE: the same fault as a full disk, needing no mount. Python ignores SIGXFSZ.
-    def limit():
-        resource.setrlimit(resource.RLIMIT_FSIZE, (100_000, 100_000))
+# Room for 0 to 8 kB: the SDK's first writes (header, metadata) fail. It raised "RuntimeError: FoxgloveError:
+# MCAP error: I/O error" from them (exit 3) where it only logs a failed message write (4 kB and more: exit 2):
+# the cause is in the buffered file's seek, which writes what it holds first.
+_FSIZE_SWEEP = """
+import contextlib, io, json, os, resource, signal, sys
+from auvmj import cli
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # writes past the limit fail with EFBIG instead of killing
+out = []
+for limit in json.loads(sys.argv[1]):
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, resource.RLIM_INFINITY))  # the soft limit: raised back below
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = cli.main(["run", "--controller", "pd", "--duration", "0.05", "--log", "run.mcap"])
+    resource.setrlimit(resource.RLIMIT_FSIZE, (resource.RLIM_INFINITY, resource.RLIM_INFINITY))
+    out.append([limit, code, err.getvalue(), sorted(os.listdir("."))])
+print(json.dumps(out))
+"""
 
-    done = run_cli("run", "--controller", "pd", "--duration", "30", "--log", "run.mcap", cwd=tmp_path,
-                   preexec_fn=limit)
-    assert done.returncode == 2, done.stderr
-    assert one_error_line(done.stderr, "run").endswith("cannot write the log 'run.mcap': File too large")
-    assert list(tmp_path.iterdir()) == []
+
+@pytest.mark.skipif(sys.platform != "linux", reason="RLIMIT_FSIZE behaviour is Linux's")
+def test_a_file_size_limit_of_0_to_8_kb_is_one_line_and_exit_2_without_root(tmp_path):
+    """EFBIG from RLIMIT_FSIZE: the fault of a full disk, to the byte, needing no mount (one process, a
+    run per size)."""
+    import json
+    import subprocess
+
+    limits = [0, 1000, 2048, 3000, 8192]
+    done = subprocess.run([sys.executable, "-c", _FSIZE_SWEEP, json.dumps(limits)], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    for limit, code, stderr, left in json.loads(done.stdout):
+        assert code == 2, (limit, stderr)
+        assert one_error_line(stderr, "run").endswith("cannot write the log 'run.mcap': File too large"), limit
+        assert left == [], (limit, left)  # no log, no temporary file
+
+
+def _fill(directory, free_bytes: int) -> None:
+    """Fill the file system of ``directory`` to ``free_bytes`` free."""
+    st = os.statvfs(directory)
+    (directory / "filler").write_bytes(b"x" * max(0, st.f_bavail * st.f_frsize - free_bytes))
+
+
+@pytest.fixture(scope="module")
+def earlier_log(tmp_path_factory):
+    path = tmp_path_factory.mktemp("earlier") / "run.mcap"
+    assert cli.main(["run", "--controller", "pd", "--duration", "0.05", "--log", str(path)]) == 0
+    return path
+
+
+LAW = f"{os.path.dirname(__file__)}/../../examples/controllers.py:ScheduledPI"
+
+
+@pytest.mark.parametrize(("free", "flags"), [
+    (0, []), (2048, []), (4096, []), (8192, []),
+    (0, ["--live", "--port", "0", "--realtime", "0"]), (0, ["--scenario-from", "EARLIER"]),
+    (0, ["--controller", LAW]),
+])
+def test_a_disk_with_0_to_8_kb_free_is_one_line_and_exit_2(full_disk, earlier_log, capsys, free, flags):
+    """A real full disk (a 64 KiB tmpfs, filled; its 4 KiB pages make 2 kB free none): `run --log`, with
+    --live, --scenario-from and a Python law, each one line naming the log and the cause, and nothing left."""
+    _fill(full_disk, free)
+    flags = [str(earlier_log) if f == "EARLIER" else f for f in flags]
+    controller = [] if "--controller" in flags or "--scenario-from" in flags else ["--controller", "pd"]
+    log = full_disk / "run.mcap"
+    assert cli.main(["run", *controller, "--duration", "0.05", *flags, "--log", str(log)]) == 2
+    err = capsys.readouterr().err
+    if "--live" in flags:  # the line that says where the view is comes first
+        assert err.startswith("auvmj run: live view on ws://127.0.0.1:"), err
+        err = err.split("\n", 1)[1]
+    line = one_error_line(err, "run")
+    assert line.endswith(f"cannot write the log {str(log)!r}: No space left on device"), line
+    assert sorted(p.name for p in full_disk.iterdir()) == ["filler"]  # no log, no temporary file
 
 
 def test_the_log_keeps_the_permissions_of_a_plain_file(tmp_path):
