@@ -1,5 +1,5 @@
 """``auvmj run --live``: a real WebSocket client on the real server of a real run. It connects with
-the Foxglove subprotocol, sees the three channels advertised with their schemas, and receives the
+the Foxglove subprotocol, sees the four channels advertised with their schemas, and receives the
 very messages (bytes and log times) that the run's MCAP log holds; a later subscriber of
 ``/auv/scene`` gets the scene again; pacing holds a run to real time; a port in use and Ctrl-C end
 the way every error and interrupt does."""
@@ -31,7 +31,8 @@ RUN = ("run", "--controller", "i_1st", "--mode", "realistic", "--duration", "1",
 STEPS = 101  # 1 s at 100 Hz, and the state at the end
 SCHEMAS = {"/tf": ("foxglove.FrameTransforms", "protobuf", "protobuf"),
            "/auv/scene": ("foxglove.SceneUpdate", "protobuf", "protobuf"),
-           "/auv/state": ("auvmj.PitchState", "json", "jsonschema")}
+           "/auv/state": ("auvmj.PitchState", "json", "jsonschema"),
+           "/auv/trail": ("foxglove.SceneUpdate", "protobuf", "protobuf")}
 
 
 class StderrLines:
@@ -125,7 +126,8 @@ def test_a_client_sees_the_channels_and_receives_the_logged_messages(tmp_path):
             assert (c["schemaName"], c["encoding"], c["schemaEncoding"]) == (name, encoding, schema_encoding)
         assert json.loads(channels["/auv/state"]["schema"]) == state_json_schema()
         subs = await subscribe(ws, channels, list(SCHEMAS))
-        got = await receive(ws, subs, lambda g: len(g["/auv/state"]) >= STEPS and len(g["/tf"]) >= STEPS)
+        got = await receive(ws, subs, lambda g: len(g["/auv/state"]) >= STEPS and len(g["/tf"]) >= STEPS
+                            and len(g["/auv/trail"]) >= 3)
         # a new subscriber once the run is over gets the scene again (the run waits for the first client)
         late, late_channels = await connect(url)
         late_subs = await subscribe(late, late_channels, ["/auv/scene"])
@@ -140,6 +142,7 @@ def test_a_client_sees_the_channels_and_receives_the_logged_messages(tmp_path):
     # the same messages, byte for byte and at the same log times, as the log holds
     assert got["/auv/state"] == logged["/auv/state"] and len(logged["/auv/state"]) == STEPS
     assert got["/tf"] == logged["/tf"]
+    assert got["/auv/trail"] == logged["/auv/trail"] and len(logged["/auv/trail"]) == 3  # t = 0, 0.5 and 1 s
     assert got["/auv/scene"][0][1] == again["/auv/scene"][0][1] == logged["/auv/scene"][0][1]
     # and the values equal the log's as auvmj reads it back
     log = read_run_log(tmp_path / "run.mcap")

@@ -519,9 +519,11 @@ def test_layout_file_shows_the_logged_topics_with_known_panel_settings():
     assert sorted(leaves(layout["layout"])) == sorted(panels)
     three = [cfg for pid, cfg in panels.items() if pid.startswith("3D!")]
     plots = {pid: cfg for pid, cfg in panels.items() if pid.startswith("Plot!")}
-    assert len(three) == 1 and len(plots) == 2
+    assert len(three) == 1 and len(plots) == 4
     assert set(three[0]) - {"foxglovePanelTitle"} <= _panel_keys(fl.ThreeDeeConfig)
-    assert three[0]["followTf"] == "world" and three[0]["topics"]["/auv/scene"]["visible"] is True
+    assert all(three[0]["topics"][topic]["visible"] is True for topic in ("/tf", "/auv/scene", "/auv/trail"))
+    # the camera goes with the vehicle (not its pitch) through the fixed world, where the trail and grid are
+    assert (three[0]["followTf"], three[0]["followMode"], three[0]["fixedFrame"]) == ("hull", "follow-position", "world")
     plotted = []
     for cfg in plots.values():
         assert set(cfg) - {"foxglovePanelTitle"} <= _panel_keys(fl.PlotConfig)
@@ -530,7 +532,7 @@ def test_layout_file_shows_the_logged_topics_with_known_panel_settings():
             topic, _, name = series["value"].rpartition(".")
             assert topic == "/auv/state" and name in STATE_FIELDS
             plotted.append(name)
-    assert sorted(plotted) == ["delta", "delta_cmd", "theta", "theta_ref"]
+    assert sorted(plotted) == ["alpha", "delta", "delta_cmd", "depth_m", "speed_m_s", "theta", "theta_ref"]
 
 
 def test_layout_does_not_rely_on_what_open_source_viewers_ignore():
@@ -552,9 +554,10 @@ def test_layout_does_not_rely_on_what_open_source_viewers_ignore():
             continue
         assert not {"xAxisLabel", "yAxisLabel"} & set(cfg), pid
         for series in cfg["paths"]:
-            assert "lineStyle" not in series and series["label"].endswith("(rad)"), series
+            unit = {"depth_m": "(m)", "speed_m_s": "(m/s)"}.get(series["value"].rpartition(".")[2], "(rad)")
+            assert "lineStyle" not in series and series["label"].endswith(unit), series
             colours.append(series["color"])
-    assert len(set(colours)) == len(colours) == 4
+    assert len(set(colours)) == len(colours) == 7
 
 
 # --- auvmj replay -----------------------------------------------------------------------------

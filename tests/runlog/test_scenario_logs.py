@@ -1,6 +1,6 @@
-"""Run logs of scenarios: format 2 carries what the controller saw and the disturbance, the resolved
-scenario runs again to a byte-identical log, replay recomputes the new figures, and version 1 logs
-still read."""
+"""Run logs of scenarios: what the controller saw and the disturbance (since format 2), the vehicle's
+motion through the water (format 3), the resolved scenario runs again to a byte-identical log, replay
+recomputes the new figures, and version 1 and 2 logs still read."""
 
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ from conftest import one_error_line, run_cli
 from auvmj import scenario as S
 from auvmj.cli import main
 from auvmj.commands.replay import recompute_metrics
-from auvmj.errors import InputError
-from auvmj.runlog.format import STATE_FIELDS, V1_STATE_FIELDS, state_json_schema
+from auvmj.errors import InputError, LogFormatError
+from auvmj.runlog.format import STATE_FIELDS, V1_STATE_FIELDS, V2_STATE_FIELDS, state_json_schema
 from auvmj.runlog.read import read_run_log
 from auvmj.sim.episode import run_episode
 from auvmj.sim.setup import episode_config
@@ -41,7 +41,7 @@ def test_a_scenario_log_has_the_measurements_and_the_disturbance(tmp_path):
     s = S.loads(NOISY)
     episode = run_episode(episode_config(s), log_path=tmp_path / "run.mcap")
     log = read_run_log(episode.log_path)
-    assert log.format == "auvmj-runlog/2" and log.steps == 4001
+    assert log.format == "auvmj-runlog/3" and log.steps == 4001
     assert list(state_json_schema()["properties"]) == list(STATE_FIELDS)
     assert np.array_equal(log.theta_measured, episode.observed["theta_measured"])
     assert np.array_equal(log.theta, episode.observed["theta"])
@@ -96,6 +96,139 @@ def test_version_1_logs_still_read_and_replay():
     assert recomputed["steady_state_error"] == pytest.approx(log.metrics["steady_state_error"], abs=1e-6)
     assert set(V1_STATE_FIELDS) < set(STATE_FIELDS)
     assert math.isfinite(log.theta[-1])
+
+
+V2_LOG = DATA / "runlog_v2.mcap"  # written by main's writer at 92f89fb (format 2): `auvmj run --controller pd_i
+# --mode realistic --duration 0.3 --amplitude-deg 2 --step-time 0.05 --log tests/data/runlog_v2.mcap`
+
+
+def test_version_2_logs_still_read_replay_and_run_again_to_the_same_figures(tmp_path, capsys):
+    log = read_run_log(V2_LOG)
+    assert log.format == "auvmj-runlog/2" and log.steps == 31 and log.metadata["auvmj.log"]["format"] == log.format
+    assert log.disturbance_Nm is not None and log.x_m is None and log.alpha is None  # the nine fields of version 2
+    with pytest.raises(InputError, match="has no state field 'depth_m'"):
+        log.signal("depth_m")
+    assert set(V2_STATE_FIELDS) < set(STATE_FIELDS)
+    recomputed = recompute_metrics(log)  # from the logged 100 Hz signal: close to the stored 1 kHz figures
+    assert recomputed["rise_time_s"] == pytest.approx(log.metrics["rise_time_s"], abs=0.011)
+    assert main(["replay", str(V2_LOG)]) == 0 and "auvmj-runlog" not in capsys.readouterr().err
+    # the scenario a version 2 log holds runs again: a version 3 log, the same figures to the last digit
+    again = tmp_path / "again.mcap"
+    assert main(["run", "--scenario-from", str(V2_LOG), "--log", str(again)]) == 0
+    new = read_run_log(again)
+    assert new.format == "auvmj-runlog/3" and new.metrics == log.metrics
+    for name in V2_STATE_FIELDS:
+        np.testing.assert_array_equal(new.signal(name), log.signal(name), err_msg=name)
+    assert new.metadata["auvmj.run"]["vehicle"] == "paper"  # named since version 3 (version 2: only another)
+
+
+def test_identify_reads_version_2_and_3_run_logs(tmp_path):
+    from auvmj.studies.identify_data import read_record
+
+    v3 = tmp_path / "v3.mcap"
+    assert main(["run", "--scenario-from", str(V2_LOG), "--log", str(v3)]) == 0
+    old, new = read_record(V2_LOG), read_record(v3)
+    assert old.time_s.size == new.time_s.size == 31 and set(old.signals) == set(new.signals) >= {"command", "pitch"}
+    for signal in old.signals:
+        np.testing.assert_array_equal(old.signals[signal], new.signals[signal], err_msg=signal)
+
+
+def test_another_log_format_is_refused_in_one_line(tmp_path, capsys):
+    """A log naming a format this reader does not know (an edited or a future one) is one line, exit 2,
+    for replay, --scenario-from and identify alike."""
+    from test_runlog import _foreign_mcap
+
+    newer = _foreign_mcap(tmp_path / "newer.mcap", {"auvmj.log": {"format": "auvmj-runlog/4"},
+                                                     "auvmj.status": {"status": "complete", "steps": "0"}})
+    for argv in (["replay", str(newer)], ["run", "--scenario-from", str(newer)],
+                 ["identify", str(newer), "--vehicle", "paper"]):
+        assert main(argv) == 2, argv
+        line = one_error_line(capsys.readouterr().err, argv[0])
+        assert ("has log format 'auvmj-runlog/4'; this auvmj reads 'auvmj-runlog/1', 'auvmj-runlog/2' and "
+                "'auvmj-runlog/3'") in line, line
+
+
+def test_an_edited_inputs_record_is_refused(tmp_path):
+    from test_runlog import METADATA, synthetic_steps, write_log
+
+    t, values = synthetic_steps(5)
+    good = {"reference": "ab" * 32 + " /data/ref.csv"}
+    assert read_run_log(write_log(tmp_path / "ok.mcap", t, values, metadata={**METADATA, "auvmj.inputs": good})
+                        ).inputs == {"reference": ("ab" * 32, "/data/ref.csv")}
+    for entry in ("ab" * 32, "xyz /data/ref.csv", "AB" * 32 + " /data/ref.csv", "ab" * 32 + " ref.csv"):
+        path = write_log(tmp_path / "bad.mcap", t, values, metadata={**METADATA, "auvmj.inputs": {"reference": entry}})
+        with pytest.raises(LogFormatError, match="'auvmj.inputs' record whose 'reference' is"):
+            read_run_log(path)
+        path.unlink()
+
+
+# --- the vehicle's motion through the water (format 3) ---------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def remus_log(tmp_path_factory):
+    """REMUS 100 changing depth by 5 m, 8 s: the episode and its log."""
+    s = S.with_overrides(S.load(Path(__file__).resolve().parents[2] / "scenarios" / "remus100_depth_change.toml"),
+                         duration_s=8.0)
+    episode = run_episode(episode_config(s), log_path=tmp_path_factory.mktemp("remus") / "run.mcap")
+    return episode, read_run_log(episode.log_path)
+
+
+def test_a_vehicle_free_in_heave_logs_its_motion_through_the_water(remus_log):
+    """The logged x, depth, speed and angle of attack against the kinematics: with no current the velocity
+    through the water is over ground, so d(x)/dt = V cos(gamma) and d(depth)/dt = -V sin(gamma), gamma =
+    theta - alpha the flight-path angle (the absolute pitch: the log's theta is from trim); at t = 0 the
+    trim: level flight at the cruise speed, alpha the trim pitch."""
+    episode, log = remus_log
+    run = log.metadata["auvmj.run"]
+    assert (run["vehicle"], run["motion"]) == ("remus100", "simulated") and log.format == "auvmj-runlog/3"
+    trim_pitch = float(log.metadata["auvmj.calibration"]["trim_pitch_rad"])
+    assert log.speed_m_s[0] == pytest.approx(1.5, rel=2e-3) and log.alpha[0] == pytest.approx(trim_pitch, abs=2e-3)
+    assert log.x_m[0] == 0.0 and log.depth_m[0] == pytest.approx(0.0, abs=1e-9)
+    np.testing.assert_array_equal(log.depth_m, episode.observed["depth"])  # what the outer loop saw
+    assert log.depth_m[-1] > 1.0 and log.x_m[-1] == pytest.approx(8 * 1.5, rel=0.1)  # it went down, at about 1.5 m/s
+    dt = np.diff(log.time_s)
+    gamma = trim_pitch + log.theta - log.alpha
+    mid = lambda v: 0.5 * (v[1:] + v[:-1])  # noqa: E731
+    np.testing.assert_allclose(np.diff(log.x_m) / dt, mid(log.speed_m_s * np.cos(gamma)), atol=2e-3)
+    np.testing.assert_allclose(np.diff(log.depth_m) / dt, mid(-log.speed_m_s * np.sin(gamma)), atol=2e-3)
+    assert np.ptp(gamma) > 0.1  # the check saw a manoeuvre, not level flight only
+
+
+def test_the_scene_moves_the_hull_through_the_water_with_its_trail(remus_log):
+    """/tf puts the hull at (x, 0, -(trim depth + depth)) in a world whose origin is the surface; the last
+    /auv/trail message ends there, with the surface drawn."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    _, log = remus_log
+    trim_depth = float(log.metadata["auvmj.log"]["geometry.trim_depth"])
+    assert trim_depth == pytest.approx(5.0, abs=1e-9)  # the model's keyframe: 5 m deep
+    with open(log.path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        tf = [m.transforms[0].translation for _, _, _, m in reader.iter_decoded_messages(topics=["/tf"])]
+        f.seek(0)
+        trails = list(make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=["/auv/trail"]))
+    assert [(v.x, v.y, v.z) for v in tf] == [(x, 0.0, -(trim_depth + d)) for x, d in zip(log.x_m, log.depth_m)]
+    assert len(trails) == 17 and trails[-1][2].log_time == log.time_ns[-1]  # 0, 0.5, ..., 8 s
+    last = {e.id: e for e in trails[-1][3].entities}
+    end = last["trail"].lines[0].points[-1]
+    assert (end.x, end.z) == (tf[-1].x, tf[-1].z) and "surface" in last
+
+
+def test_the_papers_hull_on_a_hinge_is_drawn_advancing_at_its_nominal_speed(tmp_path):
+    episode = run_episode(episode_config(S.loads(NOISY.replace("duration_s = 4.0", "duration_s = 0.5"))),
+                          log_path=tmp_path / "run.mcap")
+    log = read_run_log(episode.log_path)
+    from auvmj.vehicle.description import DEFAULT_VEHICLE
+
+    speed = DEFAULT_VEHICLE.forward_speed_m_s
+    assert log.metadata["auvmj.run"]["vehicle"] == "paper"
+    assert log.metadata["auvmj.run"]["motion"].startswith(f"nominal: a hull on a hinge, drawn advancing at {speed!r}")
+    np.testing.assert_array_equal(log.x_m, speed * (np.arange(log.steps) * 1e-3))
+    assert (log.depth_m == 0.0).all() and (log.speed_m_s == speed).all()
+    np.testing.assert_array_equal(log.alpha, log.theta)  # a hull pitched by theta in a horizontal flow
+    assert log.metadata["auvmj.log"]["geometry.trim_depth"] == "0.0"  # no surface known, none drawn
 
 
 # --- a log is data: it cannot make auvmj import code -------------------------------------------------
