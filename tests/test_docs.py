@@ -79,6 +79,8 @@ RUNS = {
         "test_the_log_worth_viewing_is_written_and_replays",
     ("docs/logs.md", "auvmj run --controller i_1st --amplitude-deg 2.5 --step-time 1 --mode realistic --live"):
         "tests/runlog/test_live.py::test_a_client_sees_the_channels_and_receives_the_logged_messages",
+    ("docs/logs.md", "auvmj run --scenario scenarios/remus100_depth_change.toml --duration 30 --log logs/remus.mcap"):
+        "tests/runlog/test_scenario_logs.py::test_a_vehicle_free_in_heave_logs_its_motion_through_the_water",
     ("docs/scenarios.md", "auvmj run --scenario scenarios/wave_sea_state.toml --controller i_2nd --json"):
         "test_the_wave_scenario_command_runs",
     ("docs/tuning.md", "auvmj tune --on realistic --controller pd_i --controller i_1st --controller i_2nd"):

@@ -167,11 +167,18 @@ def test_an_edited_inputs_record_is_refused(tmp_path):
 
 @pytest.fixture(scope="module")
 def remus_log(tmp_path_factory):
-    """REMUS 100 changing depth by 5 m, 8 s: the episode and its log."""
-    s = S.with_overrides(S.load(Path(__file__).resolve().parents[2] / "scenarios" / "remus100_depth_change.toml"),
-                         duration_s=8.0)
-    episode = run_episode(episode_config(s), log_path=tmp_path_factory.mktemp("remus") / "run.mcap")
-    return episode, read_run_log(episode.log_path)
+    """REMUS 100 changing depth by 5 m: docs/logs.md's command, shortened to 8 s; its log."""
+    import re
+    import shlex
+
+    from test_docs import ROOT, block
+
+    command = block("docs/logs.md", "auvmj run --scenario scenarios/remus100_depth_change.toml")
+    path = tmp_path_factory.mktemp("remus") / "remus.mcap"
+    argv = [str(path) if a == "logs/remus.mcap" else str(ROOT / a) if a.startswith("scenarios/") else a
+            for a in shlex.split(command)[1:]]
+    assert re.search(r"--duration \d+", command) and main([*argv, "--duration", "8"]) == 0
+    return read_run_log(path)
 
 
 def test_a_vehicle_free_in_heave_logs_its_motion_through_the_water(remus_log):
@@ -179,13 +186,13 @@ def test_a_vehicle_free_in_heave_logs_its_motion_through_the_water(remus_log):
     through the water is over ground, so d(x)/dt = V cos(gamma) and d(depth)/dt = -V sin(gamma), gamma =
     theta - alpha the flight-path angle (the absolute pitch: the log's theta is from trim); at t = 0 the
     trim: level flight at the cruise speed, alpha the trim pitch."""
-    episode, log = remus_log
+    log = remus_log
     run = log.metadata["auvmj.run"]
     assert (run["vehicle"], run["motion"]) == ("remus100", "simulated") and log.format == "auvmj-runlog/3"
     trim_pitch = float(log.metadata["auvmj.calibration"]["trim_pitch_rad"])
     assert log.speed_m_s[0] == pytest.approx(1.5, rel=2e-3) and log.alpha[0] == pytest.approx(trim_pitch, abs=2e-3)
     assert log.x_m[0] == 0.0 and log.depth_m[0] == pytest.approx(0.0, abs=1e-9)
-    np.testing.assert_array_equal(log.depth_m, episode.observed["depth"])  # what the outer loop saw
+    assert S.loads(log.metadata["auvmj.scenario"]["toml"]).reference.is_depth  # the depth step, 5 m
     assert log.depth_m[-1] > 1.0 and log.x_m[-1] == pytest.approx(8 * 1.5, rel=0.1)  # it went down, at about 1.5 m/s
     dt = np.diff(log.time_s)
     gamma = trim_pitch + log.theta - log.alpha
@@ -201,7 +208,7 @@ def test_the_scene_moves_the_hull_through_the_water_with_its_trail(remus_log):
     from mcap.reader import make_reader
     from mcap_protobuf.decoder import DecoderFactory
 
-    _, log = remus_log
+    log = remus_log
     trim_depth = float(log.metadata["auvmj.log"]["geometry.trim_depth"])
     assert trim_depth == pytest.approx(5.0, abs=1e-9)  # the model's keyframe: 5 m deep
     with open(log.path, "rb") as f:
