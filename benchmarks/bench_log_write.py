@@ -29,13 +29,14 @@ METADATA = {"auvmj.run": {"controller": "bench", "amplitude_rad": "0.0174533", "
 def synthetic_rows(steps: int) -> list[tuple[float, ...]]:
     """(t, then every field of :data:`auvmj.runlog.STATE_FIELDS` in order) per 1 ms step, as Python floats:
     theta, theta_ref, q, delta_cmd, delta, error, then the measured pitch and rate (the true ones: no
-    sensor model) and no disturbance."""
+    sensor model), no disturbance, and the motion of a hull advancing at 1 m/s (format 3)."""
     t = np.arange(steps) * 1e-3
     theta = 0.0174533 * (1.0 - np.exp(-t / 0.5) * np.cos(5.0 * t))
     q = np.gradient(theta, t)
     delta = -8.7 * theta + 0.01 * np.sin(40.0 * t)
     values = {"theta": theta, "theta_ref": np.full_like(t, 0.0174533), "q": q, "delta_cmd": delta, "delta": delta,
-              "error": 0.0174533 - theta, "theta_measured": theta, "q_measured": q, "disturbance_Nm": np.zeros_like(t)}
+              "error": 0.0174533 - theta, "theta_measured": theta, "q_measured": q, "disturbance_Nm": np.zeros_like(t),
+              "x_m": t.copy(), "depth_m": np.zeros_like(t), "speed_m_s": np.ones_like(t), "alpha": theta}
     return list(zip(t.tolist(), *(values[name].tolist() for name in STATE_FIELDS)))
 
 
