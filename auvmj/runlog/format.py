@@ -56,7 +56,8 @@ Metadata records (MCAP metadata: name -> {str: str}), in this order:
   ``auvmj.model`` (``path``: the committed vehicle file the simulated MJCF equals, or how it was made;
   ``sha256`` of that MJCF), ``auvmj.calibration``, for a run of a scenario ``auvmj.scenario``
   (``toml``: the resolved scenario, which ``auvmj run --scenario-from`` runs again) and, for a run
-  that read files, ``auvmj.inputs`` (part of the contract since version 3, where the reader checks
+  that read files (a scenario's, or a run without one whose controller came from a file: the studies'),
+  ``auvmj.inputs`` (part of the contract since version 3, where the reader checks
   it; version 2 logs may have it too): one key per file, ``reference`` (a reference CSV),
   ``controller`` (a user's controller file), ``vehicle`` (a vehicle file), each ``"SHA256 PATH"``
   (64 hexadecimal digits of the file's SHA-256, a space, its absolute path), which ``--scenario-from``

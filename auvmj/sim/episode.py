@@ -163,9 +163,28 @@ def nominal_motion(t_s: float, theta: float, speed_m_s: float) -> tuple[float, f
     return speed_m_s * t_s, 0.0, speed_m_s, theta
 
 
+def controller_file_fingerprint(controller: Controller) -> dict[str, str]:
+    """``{"controller": "sha256 path"}`` of the file a user's controller class was imported from
+    (``path/to/file.py:Class``); empty for a built-in one or a module's: what a log records of a run that
+    has no scenario (the studies' runs) so that it names every file it read."""
+    import sys
+
+    from controllers import resolve
+
+    module = sys.modules.get(type(controller).__module__)
+    path = getattr(module, "__file__", None)
+    if path is None or resolve.module_name(path) != module.__name__:  # not a file the resolver imported
+        return {}
+    try:
+        return {"controller": f"{hashlib.sha256(Path(path).read_bytes()).hexdigest()} {Path(path).resolve()}"}
+    except OSError:
+        return {}
+
+
 def _run_metadata(config: EpisodeConfig, controller: Controller, rate: float, dt: float, model) -> dict:
     xml = model.xml.encode()
-    inputs = fingerprints(config.scenario) if config.scenario is not None else {}
+    inputs = (fingerprints(config.scenario) if config.scenario is not None
+              else controller_file_fingerprint(config.controller))
     return {
         "auvmj.run": {
             "controller": controller.id,

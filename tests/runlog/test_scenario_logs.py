@@ -162,6 +162,22 @@ def test_an_edited_inputs_record_is_refused(tmp_path):
         path.unlink()
 
 
+def test_a_run_without_a_scenario_records_the_controller_file_it_read(tmp_path):
+    """The studies' runs (no scenario) name the user's controller file by content too; a built-in one, none."""
+    import hashlib
+
+    from auvmj.sim.setup import step_config
+    from controllers import resolve
+
+    examples = (Path(__file__).resolve().parents[2] / "examples" / "controllers.py").resolve()
+    user = resolve.controller_class(resolve.canonical(f"{examples}:LeadLagI"))()
+    log = read_run_log(run_episode(step_config(user, 0.01, duration_s=0.05), log_path=tmp_path / "user.mcap").log_path)
+    assert log.inputs == {"controller": (hashlib.sha256(examples.read_bytes()).hexdigest(), str(examples))}
+    builtin = resolve.controller_class("pd")()
+    log = read_run_log(run_episode(step_config(builtin, 0.01, duration_s=0.05), log_path=tmp_path / "pd.mcap").log_path)
+    assert log.inputs == {} and "auvmj.inputs" not in log.metadata
+
+
 # --- the vehicle's motion through the water (format 3) ---------------------------------------------------
 
 
