@@ -116,7 +116,10 @@ def encode_transforms(time_ns: np.ndarray, theta: np.ndarray, delta: np.ndarray,
             moved += [_columns(bytes([3 << 3 | 1]), m), _double_columns(z[rows])]
         parts = []
         for head, qy, qw in ((moved, hull_y, hull_w), (None, plane_y, plane_w)):
-            tail_len = (len(hull_head) + 2 + 9 * (tx + tz) + len(_ROTATION_HEAD)) if head is not None else len(plane_tail)
+            if head is not None:  # frames, the translation (2 + 9 bytes per coordinate), the rotation's head
+                tail_len = len(hull_head) + 2 + 9 * (tx + tz) + len(_ROTATION_HEAD)
+            else:
+                tail_len = len(plane_tail)
             body_len = 2 + ts_len + tail_len + 8 + 1 + 8  # timestamp field, frames, translation, y, w tag, w
             assert body_len < 128  # one-byte lengths: at most 2 + 12 + 60 + 17 bytes
             parts += [_columns(bytes([_TAG_TRANSFORM, body_len, _TAG_TRANSFORM, ts_len]), m), *timestamp]

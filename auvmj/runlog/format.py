@@ -75,20 +75,21 @@ refused when the writer starts unless ``overwrite=True``. Leaving the ``with`` b
 ``KeyboardInterrupt`` (Ctrl-C, and SIGTERM/SIGHUP in the CLI, see :class:`auvmj.errors.Interrupted`)
 removes the temporary file (no log at all). A write error (a full disk, a vanished directory) stops
 the run at the first failed write with an :class:`~auvmj.errors.OutputError` naming PATH and the
-cause, and removes the temporary file, wherever it happens (the first bytes of the file, its metadata, the
-messages, the end; with no byte free the SDK itself raises, and that is reported the same way); the
-Foxglove SDK, which only logs such errors, is kept from printing a warning per message. Any other exception writes a complete, readable MCAP marked
-``incomplete`` at ``NAME.incomplete.mcap`` (not over a file of that name that is not an auvmj log)
-and lets the exception propagate. A successful finish removes a stale ``NAME.incomplete.mcap`` only
-if it is an auvmj log marked incomplete.
+cause, and removes the temporary file, wherever it happens (the first bytes of the file, its
+metadata, the messages, the end; with no byte free the SDK itself raises, and that is reported the
+same way); the Foxglove SDK, which only logs such errors, is kept from printing a warning per
+message. Any other exception writes a complete, readable MCAP marked ``incomplete`` at
+``NAME.incomplete.mcap`` (not over a file of that name that is not an auvmj log) and lets the
+exception propagate. A successful finish removes a stale ``NAME.incomplete.mcap`` only if it is an
+auvmj log marked incomplete.
 
 Speed: :meth:`RunLogWriter.log_step` only appends fourteen floats to a buffer (well under 1 us); every
 ``block_steps`` steps and at the end the block is encoded with numpy (protobuf transforms from a
 fixed layout, JSON numbers by orjson) and handed to the Foxglove SDK's MCAP writer.
 ``benchmarks/bench_log_write.py`` measures the whole cost per control step.
 
-The same messages, live: :class:`RunMessages` encodes each block (and the trail) once and logs it on every
-:class:`RunChannels` it has, the file's and those of ``auvmj run --live``'s WebSocket server
+The same messages, live: :class:`RunMessages` encodes each block (and the trail) once and logs it on
+every :class:`RunChannels` it has, the file's and those of ``auvmj run --live``'s WebSocket server
 (:mod:`auvmj.runlog.live`, on a context of its own), so the stream and the log carry the same bytes;
 without ``--log`` a :class:`RunMessages` without a file feeds the stream alone.
 
@@ -142,10 +143,11 @@ INCOMPLETE_SUFFIX = ".incomplete.mcap"
 DEFAULT_BLOCK_STEPS = 16384  # steps buffered before encoding: ~1 MiB of samples, ~5 MiB of messages
 
 # The trail (/auv/trail): a message every TRAIL_EVERY_S of simulated time (s), the path sampled every
-# TRAIL_SAMPLE_S (s), twice as sparse whenever it would pass TRAIL_MAX_POINTS points: at most
-# 24 * TRAIL_MAX_POINTS bytes of points per message (~5 kB), ~10 kB per simulated second at most; the
-# grid's lines every GRID_M (m), GRID_HALF_LENGTH_M along and GRID_HALF_DEPTH_M up and down around
-# the vehicle, in the plane y = GRID_Y_M (m, behind the vehicle seen from -y, as the layout's camera is).
+# TRAIL_SAMPLE_S (s), twice as sparse whenever it would pass TRAIL_MAX_POINTS points: at most about
+# 29 bytes a point, 7 kB a message with the grid, 14 kB per simulated second (a REMUS 100 log at
+# 100 Hz holds about 40 kB per second of the other channels); the grid's lines every GRID_M (m),
+# GRID_HALF_LENGTH_M along and GRID_HALF_DEPTH_M up and down around the vehicle, in the plane
+# y = GRID_Y_M (m, behind the vehicle seen from -y, as the layout's camera is).
 TRAIL_EVERY_S = 0.5
 TRAIL_SAMPLE_S = 0.1
 TRAIL_MAX_POINTS = 200

@@ -10,8 +10,9 @@ and what is wrong; a missing or unreadable path is an :class:`~auvmj.errors.Inpu
 
 Memory: the file is never loaded whole. The CRCs are computed over 1 MiB reads, the mcap reader
 reads one chunk at a time, and the state messages are decoded in batches of :data:`DECODE_BATCH`
-into arrays sized from the file's statistics, so the memory is the decoded arrays (8 bytes per
-state field and 8 for the time per control step: 112 bytes in version 3, 80 in 2) plus a chunk; ``benchmarks/bench_replay_memory.py`` measures it.
+into arrays sized from the file's statistics, so the memory is the decoded arrays (8 bytes per state
+field and 8 for the time per control step: 112 bytes in version 3, 80 in 2) plus a chunk;
+``benchmarks/bench_replay_memory.py`` measures it.
 """
 
 from __future__ import annotations
@@ -298,8 +299,8 @@ def _inputs(path: Path, record: dict[str, str]) -> dict[str, tuple[str, str]]:
     for what, entry in sorted(record.items()):
         digest, _, file = entry.partition(" ")
         if len(digest) != 64 or not set(digest) <= _HEX or not file.startswith("/"):
-            raise _fail(path, f"has an {META_INPUTS!r} record whose {what!r} is {entry[:100]!r}; expected 64 hexadecimal "
-                              "digits of a SHA-256, a space and the file's absolute path")
+            raise _fail(path, f"has an {META_INPUTS!r} record whose {what!r} is {entry[:100]!r}; expected 64 "
+                              "hexadecimal digits of a SHA-256, a space and the file's absolute path")
         out[what] = (digest, file)
     return out
 

@@ -186,7 +186,8 @@ def test_transforms_equal_the_sdks_own_encoding():
         ).encode()
         ours, theirs = decoded.FromString(data), decoded.FromString(sdk)
         if math.isnan(x[k]) or math.isnan(z[k]):  # NaN != NaN: compare the bytes of the translation
-            assert ours.transforms[0].translation.SerializeToString() == theirs.transforms[0].translation.SerializeToString()
+            mine, sdks = ours.transforms[0].translation, theirs.transforms[0].translation
+            assert mine.SerializeToString() == sdks.SerializeToString()
             ours.transforms[0].ClearField("translation")
             theirs.transforms[0].ClearField("translation")
         assert ours == theirs, f"step {k}, t = {time_ns[k]} ns"
@@ -523,7 +524,8 @@ def test_layout_file_shows_the_logged_topics_with_known_panel_settings():
     assert set(three[0]) - {"foxglovePanelTitle"} <= _panel_keys(fl.ThreeDeeConfig)
     assert all(three[0]["topics"][topic]["visible"] is True for topic in ("/tf", "/auv/scene", "/auv/trail"))
     # the camera goes with the vehicle (not its pitch) through the fixed world, where the trail and grid are
-    assert (three[0]["followTf"], three[0]["followMode"], three[0]["fixedFrame"]) == ("hull", "follow-position", "world")
+    follow = (three[0]["followTf"], three[0]["followMode"], three[0]["fixedFrame"])
+    assert follow == ("hull", "follow-position", "world")
     plotted = []
     for cfg in plots.values():
         assert set(cfg) - {"foxglovePanelTitle"} <= _panel_keys(fl.PlotConfig)

@@ -5,12 +5,11 @@ from __future__ import annotations
 
 import logging
 import os
-import resource
 import sys
 
 import numpy as np
 import pytest
-from conftest import one_error_line, partial_files, run_cli, start_cli, wait_for
+from conftest import one_error_line, partial_files, start_cli, wait_for
 from test_runlog import GEOMETRY, METADATA, synthetic_steps, write_log
 
 from auvmj import cli
