@@ -91,7 +91,9 @@ def test_round_trip_is_exact_float_for_float(tmp_path):
 
 
 def test_state_numbers_are_exact_for_random_bit_patterns():
-    bits = np.random.default_rng(7).integers(0, 2**63, size=(20000, len(STATE_FIELDS)), dtype=np.int64)
+    # 180,000 random doubles (the 20,000 messages of nine fields this test had before format 3's thirteen)
+    bits = np.random.default_rng(7).integers(0, 2**63, size=(180_000 // len(STATE_FIELDS), len(STATE_FIELDS)),
+                                             dtype=np.int64)
     bits[::2] |= np.int64(-(2**63))  # negative numbers too
     values = bits.view(np.float64)
     values[~np.isfinite(values)] = 1.5
