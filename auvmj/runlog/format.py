@@ -48,10 +48,10 @@ Metadata records (MCAP metadata: name -> {str: str}), in this order:
   the metrics took as actuator signal, default ``delta_cmd``, and ``settling_band``, default 0.02;
   since version 2 also ``reference_kind`` (step metrics only for ``step``), ``transient_s``,
   ``deflection_limit_rad`` and ``rate_limit_rad_s`` (``none`` in ideal mode), for the tracking
-  figures; since version 3 always ``vehicle`` (``paper``, ``remus100`` or the vehicle file's path;
-  version 2 named only a vehicle other than the paper's) and ``motion``, how ``x_m``, ``depth_m``,
+  figures; since version 3 always ``vehicle`` (``paper``, ``remus100`` or a vehicle file's name, its
+  path in ``auvmj.model`` and ``auvmj.inputs``; version 2 named only a vehicle other than the paper's) and ``motion``, how ``x_m``, ``depth_m``,
   ``speed_m_s`` and ``alpha`` were obtained: ``simulated`` (a vehicle free in surge and heave) or
-  ``nominal`` (the paper's hull on a hinge: drawn advancing at its nominal speed at constant depth,
+  ``nominal: ...`` (a hull on a hinge, the paper's: drawn advancing at its nominal speed at constant depth,
   so ``x_m`` = speed x t, ``depth_m`` = 0, ``speed_m_s`` the nominal speed and ``alpha`` = ``theta``)),
   ``auvmj.model`` (``path``: the committed vehicle file the simulated MJCF equals, or how it was made;
   ``sha256`` of that MJCF), ``auvmj.calibration``, for a run of a scenario ``auvmj.scenario``

@@ -21,12 +21,20 @@ How (every step is ``mujoco.sysid``'s):
   data (so pitch and plane angle weigh alike whatever their units); the fit is
   :func:`mujoco.sysid.optimize` (MuJoCo's Gauss-Newton with box bounds) and the 95 % intervals
   :func:`mujoco.sysid.calculate_intervals` (from the Jacobian at the optimum and the residual's variance);
-- a parameter whose interval is wider than :data:`MAX_RELATIVE_INTERVAL` of its value (or infinite:
+- a parameter whose interval is wider than :data:`MAX_RELATIVE_INTERVAL` of its value or the file's, the larger (or infinite:
   the data do not move the fit at all, as a rate limit the command never reaches) is not identified:
   one the user named with ``fit`` is an :class:`UnidentifiableError`; a default one is put back to
   its nominal value, reported as such, and the others are fitted again without it;
 - the last ``holdout_s`` seconds are not fitted: the same windows there, simulated with the fitted
-  and with the nominal vehicle, give the hold-out error.
+  and with the nominal vehicle, give the hold-out error;
+- the servo's latency (``servo_latency``, named with ``fit`` only) moves in whole physics steps, where the
+  fit has no gradient: an outer search over whole steps replays the command that many steps later and
+  refits the rest at each (:func:`_latency_search`); reported with its resolution and its profile-likelihood
+  95 % set.
+
+REMUS 100 (``remus100``, :data:`REMUS_PARAMETERS`): the hydrodynamic terms of its model card, each read from
+and written to the MJCF fields that carry it; free in surge and heave, its windows start from the logged
+depth and hull velocities too (:func:`_hull_state`), which are matched beside the pitch signals.
 
 The identified plant ``b / (s^2 + a1 s + a0)``: from the fitted parameters (b = M_delta / J,
 a1 = D / J, a0 = m g BG / J, J the pitch inertia about the hinge read from the compiled model, turned
@@ -42,6 +50,7 @@ import math
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from dataclasses import replace as dataclasses_replace
 from pathlib import Path
 
 import numpy as np
@@ -109,6 +118,7 @@ class FitParameter:
     bounds: Callable  # (spec, nominal) -> (low, high)
     servo: bool = False  # the realistic servo's (an ideal-mode file has none)
     default: bool = True  # fitted when --fit is not given
+    steps: bool = False  # moves in whole physics steps: found by an outer search around the continuous fit
 
 
 _PITCH, _HINGE, _HULL, _PLANE = "pitch", "stern_plane_hinge", "hull", "stern_plane"
@@ -203,6 +213,33 @@ def _write_rate(spec, value: float) -> None:
     spec.actuator(_ACTUATOR).dynprm[7] = value
 
 
+def _timing_steps(spec) -> int:
+    """Physics steps of actuator delay the vehicle kind's own file carries as a timing correction, not as a
+    latency (the paper vehicle's realistic file: one, :data:`auvmj.vehicle.calibration.REALISTIC_COMMAND_DELAY_STEPS`)."""
+    kind = next((k for k in VEHICLES.values() if k.model_name == spec.modelname), None)
+    return kind.timing_steps if kind is not None else 0
+
+
+def _read_latency(spec, model) -> float:
+    """The servo's latency (s): the stern-plane actuator's ``delay`` beyond the file's timing correction."""
+    dt = float(spec.option.timestep)
+    return max(int(round(float(spec.actuator(_ACTUATOR).delay) / dt)) - _timing_steps(spec), 0) * dt
+
+
+def _write_latency(spec, value: float) -> None:
+    dt = float(spec.option.timestep)
+    steps = _timing_steps(spec) + int(round(value / dt))
+    actuator = spec.actuator(_ACTUATOR)
+    actuator.delay = steps * dt
+    actuator.nsample = max(1, steps)
+
+
+MAX_LATENCY_S = 0.2  # the outer search's upper bound (s): 200 physics steps at 1 ms
+# The latency's 95 % set: the whole-step latencies whose refitted cost is within this chi-square(1)
+# quantile of the best, in units of the residual variance (a profile-likelihood interval).
+CHI2_1_95 = 3.841
+
+
 PAPER_PARAMETERS = (
     FitParameter("BG", "m", "centre of gravity below the centre of buoyancy", _read_bg, _write_bg, _bg_bounds),
     FitParameter("D", "N m s/rad", "pitch damping", _read_damping, _write_damping, _positive_bounds),
@@ -212,7 +249,176 @@ PAPER_PARAMETERS = (
                  lambda spec, nominal: (0.002, 0.5), servo=True),
     FitParameter("servo_rate_limit", "rad/s", "servo rate limit", _read_rate, _write_rate,
                  lambda spec, nominal: (0.05, 20.0), servo=True),
+    FitParameter("servo_latency", "s", "servo latency (dead time before the servo acts on a command)", _read_latency,
+                 _write_latency, lambda spec, nominal: (0.0, MAX_LATENCY_S), servo=True, steps=True,
+                 default=False),  # named with --fit only: every whole step tried is a full refit of the rest
 )
+
+
+# --- REMUS 100: the hydrodynamic terms of its model card (models/remus100/README.md), each read from and
+# written to the MJCF fields that carry it (auvmj.vehicle.remus100.design builds them from the same terms) ---
+
+_DRAG_BODY, _FIN, _FIN_TRIM, _BODY_LIFT, _ADDED_MASS = "crossflow_drag", "fin_lift", "fin_trim_lift", "body_lift", \
+    "added_mass"
+_DRAG_TERMS = ("X_u|u|", "Z_w|w|", "M_q|q|")
+
+
+def _box(mass: float, inertia) -> tuple[float, float, float]:
+    """MuJoCo's equivalent inertia box (half-sizes, m) of a body: r_i = sqrt(3 / (2 m) (I_j + I_k - I_i))."""
+    ix, iy, iz = (float(v) for v in inertia)
+    return tuple(math.sqrt(max(3.0 / (2.0 * mass) * (a + b - c), 0.0)) for a, b, c in
+                 ((iy, iz, ix), (ix, iz, iy), (ix, iy, iz)))
+
+
+def _drag_terms(spec) -> dict[str, float]:
+    """X_u|u|, Z_w|w|, M_q|q| of the inertia-box body: f_x = -2 rho r_y r_z |u| u, f_z = -2 rho r_x r_y |w| w,
+    g_y = -rho/2 r_y (r_x^4 + r_z^4) |q| q (MuJoCo's inertia-box fluid model; the model card)."""
+    body = spec.body(_DRAG_BODY)
+    rx, ry, rz = _box(float(body.mass), body.inertia)
+    rho = float(spec.option.density)
+    return {"X_u|u|": -2 * rho * ry * rz, "Z_w|w|": -2 * rho * rx * ry, "M_q|q|": -rho / 2 * ry * (rx**4 + rz**4)}
+
+
+def _set_drag(spec, name: str, value: float) -> None:
+    """One drag term changed, the other two kept: the box solved in closed form (as remus100.design does)."""
+    terms = dict(_drag_terms(spec), **{name: value})
+    rho = float(spec.option.density)
+    p1, p2 = -terms["X_u|u|"] / (2 * rho), -terms["Z_w|w|"] / (2 * rho)
+    ry = (rho * (p1**4 + p2**4) / (-2.0 * terms["M_q|q|"])) ** (1.0 / 3.0)
+    rx, rz = p2 / ry, p1 / ry
+    body = spec.body(_DRAG_BODY)
+    m = float(body.mass)
+    body.inertia[:] = [m / 3 * (ry**2 + rz**2), m / 3 * (rx**2 + rz**2), m / 3 * (rx**2 + ry**2)]
+
+
+def _drag_parameter(name: str, unit: str, what: str) -> FitParameter:
+    return FitParameter(name, unit, what, lambda spec, model, _n=name: _drag_terms(spec)[_n],
+                        lambda spec, value, _n=name: _set_drag(spec, _n, value),
+                        lambda spec, nominal: tuple(sorted((nominal / 10.0, nominal * 10.0))))
+
+
+def _trim_flow_angle(spec) -> float:
+    """The flow angle at the trim the lift elements are matched at: the surge slide's tilt (level flight, the
+    slides along the hull axes at the trim pitch; remus100.design)."""
+    axis = spec.joint("surge").axis
+    return math.atan2(float(axis[2]), float(axis[0]))
+
+
+def _kappa(spec, geom) -> float:
+    """MuJoCo's Kutta lift per unit Kutta coefficient at small incidence, kg/m: rho pi (b/c)(a^2 - c^2)."""
+    a, b, c = (float(v) for v in spec.geom(geom).size)
+    return float(spec.option.density) * math.pi * (b / c) * (a * a - c * c)
+
+
+def _read_fin(spec, model) -> float:
+    """Z_uud (kg/(m rad)) from the fin element's Kutta coefficient: the slope -Z_uud u^2 per rad (Kutta lift's
+    slope is 1 at zero incidence, and the element meets the trim flow edge-on; remus100.design)."""
+    return -float(spec.geom(_FIN).fluid_coefs[3]) * _kappa(spec, _FIN) / math.cos(_trim_flow_angle(spec))
+
+
+def _write_fin(spec, value: float) -> None:
+    """The fin's Kutta coefficient for Z_uud, and the trim-force element's scaled with it (its force is the
+    fin's at the trim incidence, Z_uud u^2 (delta0 + tan gamma0)); M_uud = -x_fin Z_uud follows (x_fin kept).
+    The combined Z_uw and M_uw stay (Prestero's table gives them apart): the body-lift element takes what the
+    fin's share of them no longer does (its lift slope L = -Z_uw + Z_uud, its station), as remus100.design
+    splits them. The fin's shares of Z_uq and M_uq move with it (no other element carries them)."""
+    m_uw = _read_m_uw(spec, None)
+    old = _read_fin(spec, None)
+    ratio = value / old
+    spec.geom(_FIN).fluid_coefs[3] *= ratio
+    spec.geom(_FIN_TRIM).fluid_coefs[3] *= ratio
+    slope = _body_lift_slope(spec)
+    scale = (slope + (value - old)) / slope  # L = -Z_uw - F, F = -Z_uud
+    spec.geom(_BODY_LIFT).fluid_coefs[3] *= scale
+    spec.geom(_BODY_LIFT).fluid_coefs[4] *= scale  # Magnus L x_L / (rho V)
+    _write_m_uw(spec, m_uw)
+
+
+def _pitch_armature_share(spec) -> float:
+    """-Z_wdot x_c^2: the heave armature's share of the pitch added inertia (the joints at x_c)."""
+    x_c = float(spec.joint(_PITCH).pos[0])
+    return float(spec.joint("heave").armature) * x_c * x_c
+
+
+def _read_m_qdot(spec, model) -> float:
+    return -(float(spec.joint(_PITCH).armature) + _pitch_armature_share(spec))
+
+
+def _write_m_qdot(spec, value: float) -> None:
+    spec.joint(_PITCH).armature = -value - _pitch_armature_share(spec)
+
+
+def _body_lift_slope(spec) -> float:
+    """L (kg/m): the body-lift element's lift per u w at the trim (its Kutta coefficient times the slope of
+    MuJoCo's lift law at its incidence there, over cos gamma0; remus100.design)."""
+    from auvmj.vehicle.prestero import kutta_shape
+
+    geom = spec.geom(_BODY_LIFT)
+    w, _, y, _ = (float(v) for v in geom.quat)
+    gamma0 = _trim_flow_angle(spec)
+    alpha0 = -2.0 * math.atan2(y, w) + gamma0  # the element's mount (a nose-up rotation about -y) plus the flow
+    a, _, c = (float(v) for v in geom.size)
+    k, h = (a / c) ** 2, 1e-6
+    slope = (kutta_shape(alpha0 + h, k) - kutta_shape(alpha0 - h, k)) / (2 * h)
+    return float(geom.fluid_coefs[3]) * _kappa(spec, _BODY_LIFT) * slope / math.cos(gamma0)
+
+
+_MUNK: dict[int, float] = {}  # id(spec) -> its Munk coefficient (no parameter here moves the ellipsoid)
+
+
+def _munk(spec) -> float:
+    """(Z_wdot - X_udot) of the added-mass ellipsoid: its virtual masses across less along (kg), as MuJoCo
+    computes them (geom_fluid) from its semi-axes and the water's density."""
+    import mujoco
+
+    if id(spec) not in _MUNK:
+        model = spec.compile()
+        g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, _ADDED_MASS)
+        virtual = model.geom_fluid[g, 6:9] * model.opt.density
+        _MUNK[id(spec)] = float(virtual[2] - virtual[0])
+    return _MUNK[id(spec)]
+
+
+def _read_m_uw(spec, model) -> float:
+    """M_uw (kg): the Munk moment's, the fin's (x_fin Z_uud... as -x_fin Z_uwf) and the body lift's shares."""
+    x_fin = float(spec.body(_PLANE).pos[0])
+    return _munk(spec) + x_fin * -_read_fin(spec, model) + _body_lift_slope(spec) * float(spec.geom(_BODY_LIFT).pos[0])
+
+
+def _write_m_uw(spec, value: float) -> None:
+    """The body-lift element moved along the hull (x_L) so that its share gives M_uw, its Magnus coefficient
+    moved with it (it cancels the pitch-rate part of the element's incidence, proportional to x_L)."""
+    geom = spec.geom(_BODY_LIFT)
+    x_old = float(geom.pos[0])
+    x_new = x_old + (value - _read_m_uw(spec, None)) / _body_lift_slope(spec)
+    geom.pos[0] = x_new
+    geom.fluid_coefs[4] *= x_new / x_old
+
+
+REMUS_PARAMETERS = (
+    _drag_parameter("M_q|q|", "kg m^2/rad^2", "pitch cross-flow drag (quadratic pitch damping)"),
+    _drag_parameter("Z_w|w|", "kg/m", "heave cross-flow drag"),
+    _drag_parameter("X_u|u|", "kg/m", "axial drag"),
+    FitParameter("M_qdot", "kg m^2/rad", "pitch added inertia", _read_m_qdot, _write_m_qdot,
+                 lambda spec, nominal: (10.0 * nominal, 0.0)),
+    FitParameter("Z_uud", "kg/(m rad)", "stern-plane lift slope (M_uud = -x_fin Z_uud with it; Z_uw, M_uw kept)",
+                 _read_fin, _write_fin,
+                 _signed_bounds),
+    FitParameter("M_uw", "kg", "pitch moment per u w (Munk, fin and body lift; the body lift's share moves)",
+                 _read_m_uw, _write_m_uw, lambda spec, nominal: (nominal - 40.0, nominal + 40.0)),
+    *(dataclasses_replace(p, default=False) for p in PAPER_PARAMETERS if p.servo),
+)
+REMUS_DEFAULTS = ("M_q|q|", "M_qdot", "Z_uud", "M_uw")
+REMUS_PARAMETERS = tuple(dataclasses_replace(p, default=p.name in REMUS_DEFAULTS) for p in REMUS_PARAMETERS)
+
+
+def _remus_xml(mode: str) -> str:
+    from auvmj.vehicle.remus100 import build_remus100
+
+    return build_remus100().xml
+
+
+_REALISTIC_DELAY_STEPS = 1  # auvmj.vehicle.calibration.REALISTIC_COMMAND_DELAY_STEPS (a test checks they agree)
 
 
 def _paper_xml(mode: str) -> str:
@@ -229,11 +435,15 @@ class VehicleKind:
     card: str  # its model card, for the messages and the written file
     xml: Callable[[str], str]  # mode -> the vehicle's MJCF
     parameters: tuple[FitParameter, ...]
+    timing_steps: int = 0  # actuator delay (physics steps) its realistic files carry as timing, not latency
+    free_hull: bool = False  # free in surge and heave (REMUS 100): depth and the hull's velocities are states
 
 
 # Adding a vehicle (REMUS 100) is one entry: its file and the hydrodynamic terms of its model card.
 VEHICLES: dict[str, VehicleKind] = {
-    "paper": VehicleKind("auv_pitch", "models/auv_pitch/README.md", _paper_xml, PAPER_PARAMETERS),
+    "paper": VehicleKind("auv_pitch", "models/auv_pitch/README.md", _paper_xml, PAPER_PARAMETERS,
+                         timing_steps=_REALISTIC_DELAY_STEPS),
+    "remus100": VehicleKind("remus100", "models/remus100/README.md", _remus_xml, REMUS_PARAMETERS, free_hull=True),
 }
 PARAMETERS: dict[str, tuple[FitParameter, ...]] = {kind.model_name: kind.parameters for kind in VEHICLES.values()}
 
@@ -248,6 +458,11 @@ class Vehicle:
     model: object  # the nominal compiled model
     mode: str
     table: tuple[FitParameter, ...]
+    kind: VehicleKind | None = None
+
+    @property
+    def free_hull(self) -> bool:
+        return bool(self.kind and self.kind.free_hull)
 
     @property
     def timestep(self) -> float:
@@ -270,7 +485,8 @@ class Vehicle:
 
 
 def load_vehicle(vehicle: str, mode: str = "realistic") -> Vehicle:
-    """``paper`` (its model card's file in ``mode``) or the path of a vehicle file."""
+    """``paper`` (its model card's file in ``mode``), ``remus100`` (the builder's, 1.5 m/s, 1 ms; realistic
+    only) or the path of a vehicle file of either kind."""
     import mujoco
 
     from auvmj.vehicle.linearise import MODE_TEXT
@@ -296,14 +512,20 @@ def load_vehicle(vehicle: str, mode: str = "realistic") -> Vehicle:
             f"--vehicle {label}: a model named {spec.modelname!r}, for which no fittable parameters are known"
             f" (known: {', '.join(PARAMETERS)})"
         )
-    text_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXT, MODE_TEXT)
-    if text_id < 0:
-        raise InputError(f"--vehicle {label}: the file has no <text name='{MODE_TEXT}'>: not written by auvmj")
-    start = model.text_adr[text_id]
-    file_mode = bytes(model.text_data[start: start + model.text_size[text_id] - 1]).decode()
-    _prepare(spec)
-    model = spec.compile()
-    return Vehicle(label, xml, spec, model, file_mode, table)
+    kind = next(k for k in VEHICLES.values() if k.model_name == (spec.modelname or name))
+    if kind.free_hull:
+        if mode != "realistic":
+            raise InputError(f"--mode {mode}: the vehicle {label} ({kind.model_name}) has the realistic servo only")
+        file_mode = "realistic"  # REMUS 100's files have the realistic servo only
+    else:
+        text_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXT, MODE_TEXT)
+        if text_id < 0:
+            raise InputError(f"--vehicle {label}: the file has no <text name='{MODE_TEXT}'>: not written by auvmj")
+        start = model.text_adr[text_id]
+        file_mode = bytes(model.text_data[start: start + model.text_size[text_id] - 1]).decode()
+        _prepare(spec)
+        model = spec.compile()
+    return Vehicle(label, xml, spec, model, file_mode, table, kind)
 
 
 def _prepare(spec) -> None:
@@ -363,7 +585,55 @@ def _rate_limited(t: np.ndarray, u: np.ndarray, rate: float, dt: float) -> np.nd
     return out
 
 
-def _build_sequences(vehicle: Vehicle, record: Record, windows: list[Window], name: str):
+def _slides(model) -> tuple[np.ndarray, float, list[int], list[int]]:
+    """A free-hull vehicle's surge and heave slides: S (columns: their world (x, z) directions; the hull body
+    is the world's at qpos 0), the pitch hinge's station x_c (m from the centre of buoyancy, the body's
+    origin), and the slides' qpos and dof addresses."""
+    joints = [model.joint(n) for n in ("surge", "heave")]
+    axes = [model.jnt_axis[j.id] for j in joints]
+    S = np.array([[axes[0][0], axes[1][0]], [axes[0][2], axes[1][2]]])
+    x_c = float(model.jnt_pos[model.joint(_PITCH).id][0])
+    return S, x_c, [int(model.jnt_qposadr[j.id]) for j in joints], [int(model.jnt_dofadr[j.id]) for j in joints]
+
+
+def _hull_state(model, theta: float, q: float, depth: float, u: float, w: float) -> tuple[np.ndarray, np.ndarray]:
+    """Slide positions and velocities for the centre of buoyancy at ``depth`` (m, down) moving at (u, w) in the
+    hull frame (w down), pitch theta (nose up) and rate q: the pitch hinge's point x_c at x_c along the hull
+    axis from the CB (as auvmj.vehicle.remus100.set_body_state places it)."""
+    S, x_c, _, _ = _slides(model)
+    ct, st = math.cos(theta), math.sin(theta)
+    vx, vz = u * ct + w * st, u * st - w * ct  # world velocity of the CB (z up; Prestero's w is down)
+    return (S.T @ np.array([x_c * ct, -depth + x_c * st]),
+            S.T @ np.array([vx - q * x_c * st, vz + q * x_c * ct]))
+
+
+def _hull_outputs(model, qpos: np.ndarray, qvel: np.ndarray) -> dict[str, np.ndarray]:
+    """Depth (m, down) and the hull-frame (u, w down) of the centre of buoyancy, from rows of qpos and qvel."""
+    S, x_c, qa, da = _slides(model)
+    pa, va = int(model.jnt_qposadr[model.joint(_PITCH).id]), int(model.jnt_dofadr[model.joint(_PITCH).id])
+    theta, q = qpos[:, pa], qvel[:, va]
+    ct, st = np.cos(theta), np.sin(theta)
+    p = qpos[:, qa] @ S.T
+    v = qvel[:, da] @ S.T
+    vx, vz = v[:, 0] + x_c * q * st, v[:, 1] - x_c * q * ct
+    return {"depth": -(p[:, 1] - x_c * st), "surge_velocity": vx * ct + vz * st, "heave_velocity": vx * st - vz * ct}
+
+
+HULL_SIGNALS = ("depth", "surge_velocity", "heave_velocity")
+
+
+def ctrl_names_of(model) -> list[str]:
+    import mujoco
+
+    return [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, i) for i in range(model.nu)]
+
+
+def _build_sequences(vehicle: Vehicle, record: Record, windows: list[Window], name: str, latency_steps: int = 0,
+                     nominal: dict[str, float] | None = None):
+    """The windows as ``mujoco.sysid`` sequences. ``latency_steps``: the servo's latency beyond the file's own
+    (whole physics steps), replayed as the command shifted that many steps later (the file's actuator
+    ``delay`` does the same to the command; the fit keeps the file's history buffer, so every candidate
+    latency has the same state vector)."""
     import mujoco
 
     sid = sysid()
@@ -371,18 +641,24 @@ def _build_sequences(vehicle: Vehicle, record: Record, windows: list[Window], na
     t = record.time_s
     u = record.signals["command"]
     dist = record.signals.get("disturbance")
+    shift = latency_steps * dt
+    nominal = nominal or vehicle.nominal()
     setpoint = None
     if vehicle.mode == "realistic":
-        setpoint = _rate_limited(t, u, vehicle.nominal()["servo_rate_limit"], dt)
+        setpoint = _rate_limited(t, u, nominal["servo_rate_limit"], dt)
     plane_rate = np.gradient(record.signals["plane_angle"], t) if record.has("plane_angle") else None
     # The servo's state is not logged: estimated, it is wrong by a little that decays with its lag, so each
     # window's simulation starts LEAD_LAGS lags before the window and scores only the window's own samples.
-    lead = LEAD_LAGS * vehicle.nominal()["servo_lag"] if vehicle.mode == "realistic" else 0.0
+    lead = LEAD_LAGS * nominal["servo_lag"] if vehicle.mode == "realistic" else 0.0
+    ctrl_names = ctrl_names_of(model)
     measured = [s for s in ("pitch", "pitch_rate", "plane_angle") if record.has(s)]
     sensors = {"pitch": "pitch", "pitch_rate": "pitch_rate", "plane_angle": "stern_plane_angle"}
+    if vehicle.free_hull:
+        measured += list(HULL_SIGNALS)
+        sensors.update({h: h for h in HULL_SIGNALS})
+        thrust = float(model.key_ctrl[0][ctrl_names.index("propeller")]) if model.nkey else 0.0
     names = [sensors[s] for s in measured]
     initial, controls, sensordata, labels = [], [], [], []
-    ctrl_names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, i) for i in range(model.nu)]
     for w in windows:
         k0 = int(np.argmin(np.abs(t - max(w.start_s - lead, t[0]))))
         theta, slope = _smoothed(t, record.signals["pitch"], t[k0], SMOOTHING_S)
@@ -398,23 +674,42 @@ def _build_sequences(vehicle: Vehicle, record: Record, windows: list[Window], na
         act = None
         if model.na:
             current = delta  # the servo's output, which the hinge follows within a few steps
-            act = np.array([setpoint[k0] if setpoint is not None else current, current])[-model.na:]
-        state = sid.create_initial_state(model, np.array([theta, delta]), np.array([q, delta_rate]), act)
+            ks = max(int(np.searchsorted(t, t[k0] - shift + 1e-6 * dt, side="right")) - 1, 0)  # what the servo sees
+            act = np.array([setpoint[ks] if setpoint is not None else current, current])[-model.na:]
+        if vehicle.free_hull:
+            qpos, qvel = np.zeros(model.nq), np.zeros(model.nv)
+            hull = [_smoothed(t, record.signals[h], t[k0], SMOOTHING_S)[0] for h in HULL_SIGNALS]
+            slide_q, slide_v = _hull_state(model, theta, q, *hull)
+            _, _, qa, da = _slides(model)
+            qpos[qa], qvel[da] = slide_q, slide_v
+            for joint, x, v in ((_PITCH, theta, q), (_HINGE, delta, delta_rate)):
+                qpos[model.jnt_qposadr[model.joint(joint).id]] = x
+                qvel[model.jnt_dofadr[model.joint(joint).id]] = v
+        else:
+            qpos, qvel = np.array([theta, delta]), np.array([q, delta_rate])
+        state = sid.create_initial_state(model, qpos, qvel, act)
         state[0] = t[k0]  # mjSTATE_FULLPHYSICS starts with the time: the rollout runs on the log's clock
         inside = (t > max(w.start_s, t[k0]) + 1e-9) & (t <= w.stop_s + 1e-9)
         stop = float(t[inside][-1]) if inside.any() else t[k0]
         grid = t[k0] + np.arange(int(round((stop - t[k0]) / dt)) + 2) * dt
-        held = np.column_stack([u] + ([dist] if dist is not None else [np.zeros_like(u)]))
         # held from each sample to the next (zero-order hold) onto the physics steps; a step that starts
-        # within 1e-6 of a step of the sample clock belongs to that sample (k dt rounds either side of t_k)
-        upsampled = held[np.searchsorted(t, grid + 1e-6 * dt, side="right") - 1]
+        # within 1e-6 of a step of the sample clock belongs to that sample (k dt rounds either side of t_k);
+        # the command ``shift`` later (before the log's first sample: its first value)
+        def held(x, delay):
+            return x[np.maximum(np.searchsorted(t, grid - delay + 1e-6 * dt, side="right") - 1, 0)]
+
         columns = np.zeros((grid.size, model.nu))
-        columns[:, ctrl_names.index(_ACTUATOR)] = upsampled[:, 0]
+        columns[:, ctrl_names.index(_ACTUATOR)] = held(u, shift)
         if _DISTURBANCE in ctrl_names:
-            columns[:, ctrl_names.index(_DISTURBANCE)] = upsampled[:, 1]
+            columns[:, ctrl_names.index(_DISTURBANCE)] = held(dist, 0.0) if dist is not None else 0.0
+        if vehicle.free_hull:
+            columns[:, ctrl_names.index("propeller")] = thrust  # held at the file's trim thrust (the model card)
         controls.append(sid.TimeSeries.from_control_names(grid, columns, model))
         values = np.column_stack([record.signals[s][inside] for s in measured])
-        sensordata.append(sid.TimeSeries.from_names(t[inside], values, model, names))
+        if vehicle.free_hull:  # depth and the hull's velocities are not single sensors: signals of our own
+            sensordata.append(sid.TimeSeries.from_custom_map(t[inside], values, names))
+        else:
+            sensordata.append(sid.TimeSeries.from_names(t[inside], values, model, names))
         initial.append(state)
         labels.append(f"{w.start_s:.2f}-{w.stop_s:.2f} s")
     with _quiet():
@@ -454,7 +749,9 @@ def _residual_factory(vehicle: Vehicle, scales: dict[str, float]):
     def modify_residual(params, pred_sensordata, measured_sensordata, model_, return_pred_all, state=None, **_):
         mapping = measured_sensordata.signal_mapping
         names = list(mapping)
-        predicted = np.column_stack([state[:, columns[n]] for n in names])
+        if vehicle.free_hull:
+            hull = _hull_outputs(model, state[:, 1:1 + model.nq], state[:, 1 + model.nq:1 + model.nq + model.nv])
+        predicted = np.column_stack([hull[n] if n in HULL_SIGNALS else state[:, columns[n]] for n in names])
         pred = sid.TimeSeries(state[:, 0], predicted, mapping)
         pred = pred.resample(measured_sensordata.times)
         weights = np.array([1.0 / scales[n] for n in names])
@@ -495,10 +792,16 @@ class ParameterResult:
     interval: float | None  # 95 % half-width; None when not fitted
     fitted: bool
     note: str = ""  # why it was not fitted
+    resolution: float | None = None  # a parameter that moves in whole physics steps: the step (its unit)
+    range_95: tuple[float, float] | None = None  # its 95 % set of whole steps (profile likelihood)
 
     def to_json(self) -> dict:
-        return {"name": self.name, "unit": self.unit, "what": self.what, "nominal": self.nominal,
-                "value": self.value, "interval_95": self.interval, "fitted": self.fitted, "note": self.note}
+        out = {"name": self.name, "unit": self.unit, "what": self.what, "nominal": self.nominal,
+               "value": self.value, "interval_95": self.interval, "fitted": self.fitted, "note": self.note}
+        if self.resolution is not None:
+            out["resolution"] = self.resolution
+            out["range_95"] = list(self.range_95)
+        return out
 
 
 @dataclass
@@ -606,6 +909,105 @@ def _per_signal_rms(residual_fn, x, params) -> dict[str, float]:
     return {name: _rms(v) for name, v in out.items()}
 
 
+def _ssr(residuals) -> float:
+    return float(sum(np.sum(np.square(np.ravel(r))) for r in residuals)) if isinstance(residuals, list) else \
+        float(np.sum(np.square(residuals)))
+
+
+def _size(residuals) -> int:
+    return int(sum(np.size(r) for r in residuals)) if isinstance(residuals, list) else int(np.size(residuals))
+
+
+def _correlation_factor(residuals, n_signals: int) -> float:
+    """1 + 2 sum_l rho(l) of the residuals (each window's, each signal's, averaged), the sum up to the first
+    lag where the autocorrelation is not positive: how many samples one independent sample is worth."""
+    parts = residuals if isinstance(residuals, list) else [residuals]
+    factors = []
+    for r in parts:
+        r = np.asarray(r)
+        columns = r.reshape(r.shape[0], -1) if r.ndim > 1 else r.reshape(-1, n_signals)  # flattened time-major
+        for x in columns.T:
+            x = x - x.mean()
+            var = float(np.dot(x, x))
+            if x.size < 4 or var == 0.0:
+                continue
+            total = 1.0
+            for lag in range(1, x.size // 2):
+                rho = float(np.dot(x[:-lag], x[lag:])) / var
+                if rho <= 0.0:
+                    break
+                total += 2.0 * rho
+            factors.append(total)
+    return float(np.mean(factors)) if factors else 1.0
+
+
+def _trial(k: int, start, problem, optimise, free) -> dict:
+    """The continuous fit with a latency of ``k`` steps, from ``start`` (``free`` None: nothing refitted)."""
+    seqs = problem(k)
+    if free is None:
+        return {"opt": start, "result": None, "status": "DX_TOL", "iterations": 0,
+                "residuals": seqs[2](start.as_vector(), start)[0], "problem": seqs}
+    opt, res, status, iterations, residuals = optimise(start, seqs[2], free)
+    return {"opt": opt, "result": res, "status": status, "iterations": iterations, "residuals": residuals,
+            "problem": seqs}
+
+
+def _latency_search(k0: int, k_max: int, n_free: int, n_signals: int, first: dict, fit_at: Callable) -> dict:
+    """The whole-step latency with the least cost, the continuous parameters refitted at each (warm-started
+    from the nearest latency tried): steps doubling away from ``k0`` in the direction the cost falls, then
+    a ternary search in the bracket. Its 95 % set (``low`` ... ``high``, steps) is where the profile cost
+    stays within :data:`CHI2_1_95` residual variances of the best (a profile-likelihood interval), walked
+    out step by step from the best. ``bounded``: the set ends below ``k_max`` (the data bound the latency)."""
+    tried = {k0: dict(first, ssr=_ssr(first["residuals"]))}
+
+    def get(k: int) -> dict:
+        if k not in tried:
+            near = tried[min(tried, key=lambda j: (abs(j - k), j))]
+            trial = fit_at(k, near["opt"])
+            tried[k] = dict(trial, ssr=_ssr(trial["residuals"]))
+        return tried[k]
+
+    def cost(k: int) -> float:
+        return get(k)["ssr"] if 0 <= k <= k_max else math.inf
+
+    # bracket the minimum: doubling steps downhill
+    direction = 1 if cost(k0 + 1) < cost(k0) else -1
+    if cost(k0 + direction) >= cost(k0):
+        lo, hi = k0 - 1, k0 + 1
+    else:
+        prev, here, step = k0, k0 + direction, 1
+        while True:
+            step *= 2
+            nxt = min(max(k0 + direction * step, 0), k_max)
+            if nxt == here or cost(nxt) >= cost(here):
+                lo, hi = sorted((prev, nxt))
+                break
+            prev, here = here, nxt
+    # ternary search on the integers in [lo, hi]
+    lo, hi = max(lo, 0), min(hi, k_max)
+    while hi - lo > 2:
+        m1, m2 = lo + (hi - lo) // 3, hi - (hi - lo) // 3
+        if cost(m1) <= cost(m2):
+            hi = m2
+        else:
+            lo = m1
+    best = min(range(lo, hi + 1), key=lambda k: (cost(k), k))
+    variance = cost(best) / max(_size(get(best)["residuals"]) - n_free - 1, 1)
+    # the residuals are not white (each window's start is estimated from noisy samples, and what that
+    # leaves is smooth): the variance is scaled by their correlation time, 1 + 2 sum of the autocorrelation
+    # up to its first negative lag (the effective number of samples)
+    rise = CHI2_1_95 * variance * _correlation_factor(get(best)["residuals"], n_signals)  # the rise bounding the 95 % set
+    low = best
+    while low > 0 and cost(low - 1) - cost(best) <= rise:
+        low -= 1
+    high = best
+    while high < k_max and cost(high + 1) - cost(best) <= rise:
+        high += 1
+    # the half-width: the farthest latency in the set, and half a step of resolution
+    half = max(best - low, high - best) + 0.5
+    return dict(get(best), k=best, low=low, high=high, half_steps=half, bounded=high < k_max, tried=len(tried))
+
+
 def identify(
     record: Record,
     vehicle: Vehicle,
@@ -653,46 +1055,78 @@ def identify(
     held_windows = [w for w in windows if w.held_out]
     scales = {}
     sensor_of = {"pitch": "pitch", "pitch_rate": "pitch_rate", "plane_angle": "stern_plane_angle"}
+    if vehicle.free_hull:
+        missing = [h for h in HULL_SIGNALS if not record.has(h)]
+        if missing:
+            raise InputError(
+                f"DATA {record.source!r} has no {', '.join(missing)} signal: the vehicle {vehicle.label} is free in"
+                " surge and heave, so each window starts from the logged depth and hull velocities (columns"
+                " depth_m, surge_velocity_m_s, heave_velocity_m_s, or --map)")
+        sensor_of.update({h: h for h in HULL_SIGNALS})
     for s, sensor in sensor_of.items():
         if record.has(s):
             x = fitted_part.signals[s]
+            if vehicle.free_hull:  # about its trim: REMUS flies at a depth, a speed and a trim pitch and plane
+                x = x - x.mean()
             scales[sensor] = max(float(np.sqrt(np.mean(x * x))), 1e-9)
-    fit_seq = _build_sequences(vehicle, record, fit_windows, "fit")
-    held_seq = _build_sequences(vehicle, record, held_windows, "hold-out") if held_windows else None
-
     nominal = vehicle.nominal()
+    dt = vehicle.timestep
+    stepped = [n for n in names if vehicle.parameter(n).steps]  # servo_latency: an outer search over whole steps
+    continuous = [n for n in names if n not in stepped]
+    k_file = int(round(nominal.get("servo_latency", 0.0) / dt))  # the latency the file's actuator delay carries
+
+    build = _build_model_fn(vehicle)
+    modify = _residual_factory(vehicle, scales)
+    common = dict(build_model=build, modify_residual=modify, n_threads=1)
+
+    def problem(k: int):
+        """Sequences and residual functions with a latency of ``k`` physics steps (the file has ``k_file``)."""
+        fit_seq = _build_sequences(vehicle, record, fit_windows, "fit", k - k_file, nominal)
+        held_seq = (_build_sequences(vehicle, record, held_windows, "hold-out", k - k_file, nominal)
+                    if held_windows else None)
+        return (fit_seq, held_seq, sid.build_residual_fn(models_sequences=[fit_seq], **common),
+                sid.build_residual_fn(models_sequences=[held_seq], **common) if held_seq else None)
+
     params = sid.ParameterDict()
     for p in vehicle.available():
+        if p.steps:
+            continue  # not a mujoco.sysid parameter: it changes the model's history buffer (its state vector)
         value = nominal[p.name]
         low, high = p.bounds(vehicle.spec, value)
 
         def modifier(spec, param, _p=p):
             _p.write(spec, float(param.value[0]))
 
-        params.add(sid.Parameter(p.name, value, low, high, frozen=p.name not in names, modifier=modifier))
-    build = _build_model_fn(vehicle)
-    modify = _residual_factory(vehicle, scales)
-    common = dict(build_model=build, modify_residual=modify, n_threads=1)
-    residual_fn = sid.build_residual_fn(models_sequences=[fit_seq], **common)
-    held_fn = sid.build_residual_fn(models_sequences=[held_seq], **common) if held_seq else None
+        params.add(sid.Parameter(p.name, value, low, high, frozen=p.name not in continuous, modifier=modifier))
 
-    not_fitted: dict[str, str] = {}
-    initial = params.copy()
-    while True:
-        free = [n for n in names if n not in not_fitted]
-        for n in params.keys():
-            params[n].frozen = n not in free
-            if n in not_fitted:
-                params[n].value = params[n].nominal.copy()
-        params.move_off_bounds()  # a parameter that starts on a bound stalls there otherwise (mujoco.sysid's advice)
-        scale = np.array([max(abs(params[n].nominal[0]), 1e-3) for n in free])
+    def optimise(start, residual_fn, free):
+        """mujoco.sysid's Gauss-Newton from ``start`` over ``free``: (params, result, status, iterations, residuals)."""
+        start = start.copy()
+        for n in start.keys():
+            start[n].frozen = n not in free
+        start.move_off_bounds()  # a parameter that starts on a bound stalls there otherwise (mujoco.sysid's advice)
+        scale = np.array([max(abs(start[n].nominal[0]), 1e-3) for n in free])
         output = io.StringIO()
         with _quiet():
-            opt_params, result = sid.optimize(params, residual_fn, optimizer="mujoco", verbose=False,
-                                              max_iters=max_iterations, output=output, x_scale=scale, xtol=XTOL)
+            opt, res = sid.optimize(start, residual_fn, optimizer="mujoco", verbose=False, max_iters=max_iterations,
+                                    output=output, x_scale=scale, xtol=XTOL)
         status, _ = _status(output.getvalue())
-        iterations = max(len(result.get("extras", {}).get("objective", [])) - 1, 0)  # one per step, then the end
-        residuals, _, _ = residual_fn(opt_params.as_vector(), opt_params)
+        iterations = max(len(res.get("extras", {}).get("objective", [])) - 1, 0)  # one per step, then the end
+        return opt, res, status, iterations, residual_fn(opt.as_vector(), opt)[0]
+
+    fit_seq, held_seq, residual_fn, held_fn = problem(k_file)
+    nominal_held_fn = held_fn
+    not_fitted: dict[str, str] = {}
+    initial = params.copy()
+    free: list[str] = []
+    if not continuous:  # only the latency: the rest stays the file's, the search below moves the latency
+        opt_params, result, status, iterations = initial.copy(), None, "DX_TOL", 0
+        residuals, intervals = residual_fn(opt_params.as_vector(), opt_params)[0], []
+    while continuous:
+        free = [n for n in continuous if n not in not_fitted]
+        for n in not_fitted:
+            params[n].value = params[n].nominal.copy()
+        opt_params, result, status, iterations, residuals = optimise(params, residual_fn, free)
         with np.errstate(invalid="ignore", divide="ignore"):  # a zero Jacobian (nothing moves the fit): NaN, below
             _, intervals = sid.calculate_intervals(residuals, result.jac)
         if status not in CONVERGED:
@@ -700,34 +1134,64 @@ def identify(
         wide = {}
         for n, half in zip(free, intervals):
             v = float(opt_params[n].value[0])
-            if not math.isfinite(half) or half > MAX_RELATIVE_INTERVAL * max(abs(v), 1e-12):
-                wide[n] = (v, half)
+            # against the larger of the value and the file's: a term the data put near 0 (a Munk moment the
+            # other simulator leaves out) is identified when its interval is narrow against what it was
+            size = max(abs(v), abs(float(nominal[n])), 1e-12)
+            if not math.isfinite(half) or half > MAX_RELATIVE_INTERVAL * size:
+                wide[n] = (v, size, half)
         if not wide:
             break
-        for n, (v, half) in wide.items():
-            what = ("the data do not move the fit at all" if not math.isfinite(half) or half > 1e6 * max(abs(v), 1e-12)
+        for n, (v, size, half) in wide.items():
+            what = ("the data do not move the fit at all" if not math.isfinite(half) or half > 1e6 * size
                     else f"its 95 % interval is +-{half:.3g} {vehicle.parameter(n).unit},"
-                         f" {half / max(abs(v), 1e-12):.0%} of {v:.4g}")
+                         f" {half / size:.0%} of {size:.4g}")
             reason = _not_excited_reason(n, record, vehicle) or what
             if explicit:
                 raise UnidentifiableError(n, f"cannot identify {n} ({vehicle.parameter(n).what}): {reason}")
             not_fitted[n] = reason
-        if len(not_fitted) == len(names):
-            first = names[0]
+        if len(not_fitted) == len(continuous):
+            first = continuous[0]
             raise UnidentifiableError(first, f"cannot identify {first} ({vehicle.parameter(first).what}):"
                                              f" {not_fitted[first]}")
         params = opt_params
         for n in not_fitted:
             params[n].value = params[n].nominal.copy()
 
+    latency = None
+    if stepped and status in CONVERGED:
+        best = _latency_search(k_file, int(round(MAX_LATENCY_S / dt)), len(free), len(scales),
+                               {"opt": opt_params, "result": result, "status": status, "iterations": iterations,
+                                "residuals": residuals, "problem": (fit_seq, held_seq, residual_fn, held_fn)},
+                               lambda k, start: _trial(k, start, problem, optimise, free or None))
+        if best["bounded"]:
+            latency = best
+            opt_params, result, status, iterations, residuals = (best["opt"], best["result"], best["status"],
+                                                                 best["iterations"], best["residuals"])
+            fit_seq, held_seq, residual_fn, held_fn = best["problem"]
+            if continuous:
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    _, intervals = sid.calculate_intervals(residuals, result.jac)
+        else:
+            reason = (f"the fit's cost is as good at {MAX_LATENCY_S * 1e3:g} ms as at the best latency"
+                      f" ({best['k'] * dt * 1e3:g} ms): the data do not bound it")
+            if explicit:
+                raise UnidentifiableError("servo_latency", f"cannot identify servo_latency: {reason}")
+            not_fitted["servo_latency"] = reason
+
     x_opt = opt_params.as_vector()
-    cost0 = _rms(residual_fn(initial.as_vector(), initial)[0]) ** 2
+    cost0 = _rms(problem(k_file)[2](initial.as_vector(), initial)[0]) ** 2 if latency else \
+        _rms(residual_fn(initial.as_vector(), initial)[0]) ** 2
     cost = _rms(residuals) ** 2
     results = []
-    free = [n for n in names if n not in not_fitted]
-    half_by_name = dict(zip(free, intervals))
+    free = [n for n in continuous if n not in not_fitted]
+    half_by_name = dict(zip(free, intervals)) if continuous else {}
     for p in vehicle.available():
-        v = float(opt_params[p.name].value[0])
+        if p.steps and latency is not None:
+            results.append(ParameterResult(p.name, p.unit, p.what, nominal[p.name], latency["k"] * dt,
+                                           latency["half_steps"] * dt, True, resolution=dt,
+                                           range_95=(latency["low"] * dt, latency["high"] * dt)))
+            continue
+        v = float(opt_params[p.name].value[0]) if p.name in params else nominal[p.name]
         if p.name in free:
             results.append(ParameterResult(p.name, p.unit, p.what, nominal[p.name], v, float(half_by_name[p.name]),
                                            True))
@@ -740,7 +1204,7 @@ def identify(
         holdout = _per_signal_rms(held_fn, x_opt, opt_params)
         nominal_params = opt_params.copy()
         nominal_params.reset()
-        holdout_nominal = _per_signal_rms(held_fn, nominal_params.as_vector(), nominal_params)
+        holdout_nominal = _per_signal_rms(nominal_held_fn, nominal_params.as_vector(), nominal_params)
     converged = status in CONVERGED
     ident = Identification(
         source=record.source, kind=record.kind, vehicle=vehicle.label, mode=vehicle.mode, timestep=vehicle.timestep,
@@ -751,8 +1215,10 @@ def identify(
         _sysid={"initial": initial, "opt": opt_params, "result": result, "residual_fn": residual_fn,
                 "sequences": fit_seq, "build": build, "held_fn": held_fn, "held_seq": held_seq, "free": free},
     )
-    with np.errstate(invalid="ignore", divide="ignore"):
-        covariance = sid.calculate_intervals(residuals, result.jac)[0]
+    covariance = np.zeros((0, 0))
+    if result is not None:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            covariance = sid.calculate_intervals(residuals, result.jac)[0]
     _plants(ident, opt_params, free, covariance)
     if not converged:
         raise NotConvergedError(
@@ -846,12 +1312,25 @@ def _apply(ident: Identification):
     vehicle = ident._vehicle
     spec = vehicle.spec
     for p in ident.parameters:
-        vehicle.parameter(p.name).write(spec, p.value)
+        if not vehicle.parameter(p.name).steps:  # the latency changes the history buffer: the file's text only
+            vehicle.parameter(p.name).write(spec, p.value)
     return spec
 
 
 def fitted_model(ident: Identification):
-    return _apply(ident).compile()
+    """The fitted vehicle compiled, without a latency beyond the file's timing correction (the plant
+    b / (s^2 + a1 s + a0) holds no dead time; a longer history buffer is not linearised either)."""
+    spec = _apply(ident)
+    if ident.mode != "realistic" or spec.actuator(_ACTUATOR) is None:
+        return spec.compile()
+    actuator = spec.actuator(_ACTUATOR)
+    delay, nsample = actuator.delay, actuator.nsample
+    steps = _timing_steps(spec)
+    actuator.delay, actuator.nsample = steps * ident.timestep, max(1, steps) if steps else nsample * 0
+    try:
+        return spec.compile()
+    finally:
+        actuator.delay, actuator.nsample = delay, nsample
 
 
 def _set_word(element, attribute: str, index: int, value: float, where: str) -> None:
@@ -860,6 +1339,46 @@ def _set_word(element, attribute: str, index: int, value: float, where: str) -> 
     words = element.get(attribute).split()
     words[index] = repr(float(value))
     element.set(attribute, " ".join(words))
+
+
+def _remus_fitted_xml(ident: Identification) -> str:
+    """REMUS 100: the builder's MJCF (its comments kept) with the fields that carry the fitted terms set from
+    the fitted spec (the drag body's inertia, the pitch armature, the fin and trim-force elements' Kutta
+    coefficients, the body-lift element's station and Magnus coefficient, the servo)."""
+    import xml.etree.ElementTree as ET
+
+    vehicle = ident._vehicle
+    spec = _apply(ident)
+    root = ET.fromstring(vehicle.xml, parser=ET.XMLParser(target=ET.TreeBuilder(insert_comments=True)))
+    where = vehicle.label
+
+    def words(element, attribute, values):
+        if element is None or element.get(attribute) is None:
+            raise InputError(f"--vehicle {where}: the file has no {attribute} to write the fitted value into")
+        element.set(attribute, " ".join(repr(float(v)) for v in values))
+
+    words(root.find(f".//body[@name='{_DRAG_BODY}']/inertial"), "diaginertia", spec.body(_DRAG_BODY).inertia)
+    words(root.find(f".//joint[@name='{_PITCH}']"), "armature", [spec.joint(_PITCH).armature])
+    for geom in (_FIN, _FIN_TRIM, _BODY_LIFT):
+        words(root.find(f".//geom[@name='{geom}']"), "fluidcoef", spec.geom(geom).fluid_coefs)
+    words(root.find(f".//geom[@name='{_BODY_LIFT}']"), "pos", spec.geom(_BODY_LIFT).pos)
+    values = {p.name: p.value for p in ident.parameters}
+    servo = root.find(f".//dcmotor[@name='{_ACTUATOR}']")
+    _set_word(servo, "inductance", 1, values["servo_lag"], where)
+    _set_word(servo, "controller", 3, values["servo_rate_limit"], where)
+    steps = _timing_steps(spec) + int(round(values["servo_latency"] / vehicle.timestep))
+    if steps:
+        servo.set("delay", repr(steps * vehicle.timestep))
+        servo.set("nsample", str(steps))
+    rows = "\n".join(
+        f"       {p.name:<17} {p.value!r:<22} {p.unit:<13}" + (f" +- {p.interval:.3g} (95 %)" if p.fitted else
+                                                                  f" the file's value, not fitted: {p.note}")
+        for p in ident.parameters)
+    header = (f"<!-- Written by `auvmj identify` (auvmj.studies.identify) from {ident.source} ({ident.kind}),"
+              f" starting from the vehicle {ident.vehicle}.\n     Fitted with mujoco.sysid (Prestero's terms, his"
+              f" signs and units):\n{rows}\n     The trim keyframe is the starting vehicle's. Model card:"
+              f" {vehicle.kind.card}. -->\n")
+    return header + ET.tostring(root, encoding="unicode") + "\n"
 
 
 def fitted_xml(ident: Identification) -> str:
@@ -872,6 +1391,8 @@ def fitted_xml(ident: Identification) -> str:
     import mujoco
 
     vehicle = ident._vehicle
+    if vehicle.free_hull:
+        return _remus_fitted_xml(ident)
     spec = _apply(ident)
     model = spec.compile()
     plant = ident.plant_linearised or ident.plant_from_parameters
@@ -890,6 +1411,10 @@ def fitted_xml(ident: Identification) -> str:
         servo = root.find(f".//dcmotor[@name='{_ACTUATOR}']")
         _set_word(servo, "inductance", 1, values["servo_lag"], where)
         _set_word(servo, "controller", 3, values["servo_rate_limit"], where)
+        if "servo_latency" in values:  # the actuator's delay: the file's timing correction and the latency
+            steps = _timing_steps(spec) + int(round(values["servo_latency"] / vehicle.timestep))
+            servo.set("delay", repr(steps * vehicle.timestep))
+            servo.set("nsample", str(max(1, steps)))
     if plant:
         numeric = root.find(".//numeric[@name='auvmj_target_plant']")
         if numeric is not None:
@@ -998,7 +1523,8 @@ def _plots(ident: Identification, directory: Path) -> list[Path]:
             series.append((held, r[0], p[0], p0[0]))
     names = list(series[0][1].signal_mapping)
     units = {"pitch": ("deg", 180 / math.pi), "pitch_rate": ("deg/s", 180 / math.pi),
-             "stern_plane_angle": ("deg", 180 / math.pi)}
+             "stern_plane_angle": ("deg", 180 / math.pi), "depth": ("m", 1.0), "surge_velocity": ("m/s", 1.0),
+             "heave_velocity": ("m/s", 1.0)}
     out = []
     fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.4 * len(names)), sharex=True, squeeze=False)
     fig2, axes2 = plt.subplots(len(names), 1, figsize=(9, 2.0 * len(names)), sharex=True, squeeze=False)
