@@ -390,13 +390,15 @@ def _solve_bg(a0: float, vehicle: VehicleDescription, hull_mass: float, c0: floa
     return max(-radius, min(radius, bg))
 
 
-def follower_gains(armature: float, dt: float) -> tuple[float, float]:
-    """Hinge stiffness (N m/rad) and damping (N m s/rad) whose implicitfast step has FOLLOWER_DISCRETE_POLES.
+def follower_gains(armature: float, dt: float,
+                   poles: tuple[float, float] = FOLLOWER_DISCRETE_POLES) -> tuple[float, float]:
+    """Hinge stiffness (N m/rad) and damping (N m s/rad) whose implicitfast step has the discrete ``poles``
+    (default FOLLOWER_DISCRETE_POLES, the paper vehicle's).
 
     The step (A + dt d) v+ = A v + dt k (u - delta), delta+ = delta + dt v+ has characteristic polynomial
     z^2 - (1 - g + r) z + r with r = A / (A + dt d), g = dt^2 k / (A + dt d).
     """
-    p1, p2 = FOLLOWER_DISCRETE_POLES
+    p1, p2 = poles
     r = p1 * p2
     g = 1.0 + r - (p1 + p2)
     return g * armature / (r * dt * dt), armature * (1.0 / r - 1.0) / dt

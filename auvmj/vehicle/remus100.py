@@ -68,6 +68,16 @@ TRIM_ELLIPSOID_M = (0.0101, 0.010, 0.010)
 DRAG_BODY_MASS_KG = 1.0e-4  # the inertia-box drag body: mass only sets the box through I / m
 BUOYANCY_BODY_MASS_KG = 1.0  # gravcomp = B / (this g) on it (a split of the vehicle's mass, not added mass)
 PLANE_TOKEN_MASS_KG, PLANE_TOKEN_INERTIA = 1.0e-6, 1.0e-12
+# The plane's hinge follows the servo's output through a spring-damper whose implicitfast step has these discrete
+# poles (auvmj.vehicle.calibration.follower_gains). Here, unlike on the paper's vehicle, the hull is moved by the
+# fin's lift, which follows the hinge, so the follower's lag is inside the loop: sum(1 / (1 - p)) - 2 physics steps
+# behind the servo's output (the dcmotor's output is integrated before the spring pulls with it, and the hinge step's
+# numerator is z). The paper vehicle's poles (0.5, 0.1) put the plane 1.11 steps behind (measured: 1.11) and the
+# whole vehicle 1.25 steps behind the exact sampled-data loop at 10-100 rad/s; these give 0.12 steps (measured with
+# the rest: 0.27, tests/vehicle/test_remus100_servo.py). At 1 ms: 8.9e5 N m/rad, 999 N m s/rad, stable up to a
+# 2.2 ms timestep (designed at the file's own). A one-step actuator delay, the paper vehicle's fix for its lead,
+# would add a step of lag here: this vehicle never led the exact loop.
+FOLLOWER_POLES = (0.1, 0.01)
 
 
 def _lift_kappa(rho: float, size=LIFT_ELLIPSOID_M) -> float:
@@ -304,7 +314,7 @@ def design(speed: float = 1.5, c: PresteroCoefficients = PRESTERO, servo: Servo 
                     i_cb[1] - m_hull * (x_hull**2 + z_hull**2) - mp * xp * xp - box_inertia[1] - 1e-9
                     - PLANE_TOKEN_INERTIA,
                     i_cb[2] - m_hull * x_hull**2 - mp * xp * xp - box_inertia[2] - 1e-9)
-    k, dmp = follower_gains(servo.reflected_inertia_kg_m2, timestep)
+    k, dmp = follower_gains(servo.reflected_inertia_kg_m2, timestep, FOLLOWER_POLES)
     return Design(
         coefficients=c, servo=servo, cruise_speed_m_s=U, timestep_s=timestep, x_c_m=x_c, ellipsoid_magnus=ell_magnus,
         slide_tilt_rad=ref.theta_rad,

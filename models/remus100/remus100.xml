@@ -80,8 +80,8 @@
       <body name="stern_plane" pos="-0.6379668049792531 0 0">
         <!-- Plane angle, positive trailing edge down; stiff follower of the servo output; armature: servo rotor. -->
         <joint name="stern_plane_hinge" type="hinge" axis="0 -1 0" range="-0.4363323129985824 0.4363323129985824" solreflimit="0.002 1"
-               armature="0.001" stiffness="9000.000000000002"
-                   damping="19.0"/>
+               armature="0.001" stiffness="890999.9999999999"
+                   damping="999.0"/>
         <inertial pos="0 0 0" mass="1e-06" diaginertia="1e-12 1e-12 1e-12"/>
         <geom name="stern_plane_fins" class="visual" type="box" size="0.03 0.1812 0.004"
             material="fin_paint"/>
@@ -98,7 +98,7 @@
     <!-- Servo (the paper vehicle's realistic servo): command (rad) rate-limited to 1.5707963267948966
         rad/s, lagged
          0.05 s; its output x (rad) pulls the hinge spring to delta = x. -->
-    <dcmotor name="stern_plane" joint="stern_plane_hinge" gear="9000.000000000002" input="ff" motorconst="1 1"
+    <dcmotor name="stern_plane" joint="stern_plane_hinge" gear="890999.9999999999" input="ff" motorconst="1 1"
              resistance="1" inductance="0 0.05"
              controller="0 0 0 1.5707963267948966 0 0" ctrllimited="true" ctrlrange="-0.4363323129985824 0.4363323129985824"/>
     <!-- An external pitch moment on the hull (N m, positive nose up). -->
