@@ -21,7 +21,8 @@ default the physics step), the command held over it.
   plane angle +-pi/2. With a sensor delay or the realistic servo (rate limit, lag) it is not Markov;
   ``observation="markov"`` appends what is missing (:meth:`PitchEnv._markov_setup`): the last
   ``max(1, delay_steps)`` commands and the servo's state (the plane's angle and rate, the actuator's
-  internal states) at the instant the pitch was measured. ``env.unwrapped.observation_fields`` names
+  internal states and, in realistic mode, the command its one-step delay holds) at the instant the pitch
+  was measured. ``env.unwrapped.observation_fields`` names
   the entries.
 - Action: ``Box(1,)`` float64, the stern-plane command (rad) within the servo's deflection limit
   (+-``[servo] limit_deg``); a command beyond it is clipped to it, as the actuator would. A real
@@ -229,9 +230,12 @@ class PitchEnv(gymnasium.Env):
         after clipping; most recent first; 0 before the episode's first), and the servo's state at the
         instant the pitch and rate were measured (k - delay_steps): the plane's angle (rad) and rate
         (rad/s) on its hinge and the actuator's internal states (the model's ``act``: in realistic mode
-        the rate limiter's output and the lag's output, rad; none in ideal mode). With them the state
-        at step k (hull and servo) follows from the observation and the dynamics alone: the state at
-        the measurement plus the commands since.
+        the rate limiter's output and the lag's output, rad; none in ideal mode) and the command each
+        delayed actuator holds for its next physics step (MuJoCo's actuator ``delay``, the model's
+        ``history``: in realistic mode the stern plane's one-step delay holds the command of the period
+        before the measurement, rad; 0 before the first). With them the state at step k (hull and
+        servo) follows from the observation and the dynamics alone: the state at the measurement plus
+        the commands since.
         """
         import mujoco
 
@@ -245,17 +249,28 @@ class PitchEnv(gymnasium.Env):
         at = f"[k-{d}]" if d else "[k]"
         act_names = (("servo_rate_limited", "servo_lag_output") if self.scenario.mode == "realistic" and m.na == 2
                      else tuple(f"actuator_state_{i}" for i in range(m.na)))
+        # the values of each delayed actuator's history (a one-sample delay: header 2, time 1, value 1)
+        self._held = []
+        for i in range(m.nu):
+            samples = int(m.actuator_history[i, 0])
+            if samples:
+                start = int(m.actuator_historyadr[i]) + 2 + samples
+                self._held.extend(range(start, start + samples))
+        held_names = (["servo_delayed_command"] if len(self._held) == 1
+                      else [f"delayed_command_{j}" for j in range(len(self._held))])
         self._markov_fields = ([f"command[k-{i}]" for i in range(1, self._n_commands + 1)]
-                               + [f"stern_plane_angle{at}", f"stern_plane_rate{at}"] + [n + at for n in act_names])
+                               + [f"stern_plane_angle{at}", f"stern_plane_rate{at}"]
+                               + [n + at for n in act_names] + [n + at for n in held_names])
         # The hinge is a spring-damper follower of natural frequency w = sqrt(k / I); a follower's
         # rate is at most its step times w, and the largest step is the whole range, 2 x limit.
         stiffness, inertia = float(m.jnt_stiffness[joint]), float(m.dof_armature[self._hinge_dof])
         rate_bound = 2.0 * limit * math.sqrt(stiffness / inertia) if stiffness > 0 and inertia > 0 else 1e6
-        self._markov_low = ([-limit] * self._n_commands + [-math.pi / 2, -rate_bound] + [-math.pi / 2] * m.na)
+        self._markov_low = ([-limit] * self._n_commands + [-math.pi / 2, -rate_bound] + [-math.pi / 2] * m.na
+                            + [-math.pi / 2] * len(self._held))
 
     def _servo_state(self) -> np.ndarray:
         d = self._env.physics.data.ptr
-        return np.concatenate(([d.qpos[self._hinge_qpos], d.qvel[self._hinge_dof]], d.act))
+        return np.concatenate(([d.qpos[self._hinge_qpos], d.qvel[self._hinge_dof]], d.act, d.history[self._held]))
 
     def _observe(self, timestep) -> np.ndarray:
         o = timestep.observation

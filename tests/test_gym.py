@@ -231,10 +231,11 @@ def test_the_markov_observation_carries_what_the_dynamics_need():
     u = env.unwrapped
     assert u.observation_fields == ("pitch", "pitch_rate", "pitch_reference", "stern_plane_angle", "command[k-1]",
                                     "command[k-2]", "stern_plane_angle[k-2]", "stern_plane_rate[k-2]",
-                                    "servo_rate_limited[k-2]", "servo_lag_output[k-2]")
-    assert env.observation_space.shape == (10,)
+                                    "servo_rate_limited[k-2]", "servo_lag_output[k-2]",
+                                    "servo_delayed_command[k-2]")
+    assert env.observation_space.shape == (11,)
     obs, info = env.reset(seed=0)
-    assert np.array_equal(obs[4:], np.zeros(6))  # at rest at trim: no command yet, the servo at 0
+    assert np.array_equal(obs[4:], np.zeros(7))  # at rest at trim: no command yet, the servo at 0
     commands = 0.4 * np.sign(np.sin(np.arange(60) / 4.0))  # full steps: the 90 deg/s rate limit is active
     for c in commands:
         obs, _, terminated, _, info = env.step(np.array([c]))
@@ -245,27 +246,31 @@ def test_the_markov_observation_carries_what_the_dynamics_need():
     m = u._env.physics.model.ptr
     limit_rate = math.radians(90.0) * u.control_period_s  # the rate limiter's step per control period, rad
 
-    def restart(theta, q, delta, delta_rate, act, commands):
+    def restart(theta, q, delta, delta_rate, act, held, commands):
         d = mujoco.MjData(m)
         d.qpos[:] = (theta, delta)
         d.qvel[:] = (q, delta_rate)
         d.act[:] = act
+        mujoco.mj_initCtrlHistory(m, d, 0, None, np.array([[held]]))  # the command the delay holds
         mujoco.mj_forward(m, d)
         for c in commands:
             d.ctrl[0] = c
             mujoco.mj_step(m, d, u.timing.substeps)
         return d.qpos[0]
 
-    predicted = restart(obs[0], obs[1], obs[6], obs[7], obs[8:10], obs[5:3:-1])  # u[k-2], then u[k-1]
+    predicted = restart(obs[0], obs[1], obs[6], obs[7], obs[8:10], obs[10], obs[5:3:-1])  # u[k-2], then u[k-1]
     error = abs(predicted - info["pitch_rad"])
-    # The realistic actuator holds its command one physics step (MuJoCo's actuator delay, which removes the
-    # step the servo would otherwise gain): its first step after the restart reads the command before
-    # u[k-2], which the observation does not carry. That 1 ms is what is left (measured 1.4e-7 rad).
-    assert error <= 1e-6
+    # The realistic actuator holds its command one physics step (MuJoCo's actuator delay): its first step
+    # after the restart applies the command before u[k-2], which the observation carries (the last field).
+    # Without it 1.4e-7 rad were left; with it the restart is the run to round-off (measured 0).
+    assert obs[10] == commands[-3]  # the delay holds u[k-3] at the measurement k-2
+    assert error <= 1e-12, error
+    without = restart(obs[0], obs[1], obs[6], obs[7], obs[8:10], 0.0, obs[5:3:-1])
+    assert abs(without - info["pitch_rad"]) > 1e-8  # the held command matters (measured 1.4e-7 rad)
     assert abs(obs[8] - obs[9]) > limit_rate  # the servo's two states differ: both are needed
     # from the measured four only: the plane's angle now stands for its past, its rate and the servo's
     # states, and for the commands since the measurement
-    guessed = restart(obs[0], obs[1], obs[3], 0.0, [obs[3], obs[3]], [obs[3], obs[3]])
+    guessed = restart(obs[0], obs[1], obs[3], 0.0, [obs[3], obs[3]], obs[3], [obs[3], obs[3]])
     assert abs(guessed - info["pitch_rad"]) > max(1e-6, 10 * error)  # measured 3.8e-6 rad
 
 
@@ -278,7 +283,7 @@ def test_the_markov_observation_passes_check_env_in_both_modes():
         assert [str(w.message) for w in caught] == []
         fields = env.unwrapped.observation_fields
         assert fields[4] == "command[k-1]" and fields[-1].endswith("[k]")  # no delay: the servo now
-    assert len(fields) == 9  # realistic: 4 + 1 command + angle, rate + the two servo states
+    assert len(fields) == 10  # realistic: 4 + 1 command + angle, rate + the two servo states + the delayed command
     with pytest.raises(InputError, match="observation must be one of 'measured', 'markov'"):
         gymnasium.make("auvmj/Pitch-v0", observation="full")
 
