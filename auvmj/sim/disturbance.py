@@ -151,3 +151,24 @@ def orbital_velocity_sequence(spec: DisturbanceSpec, seed: int, *, steps: int, d
     out[:, 0] = math.cos(heading) * _sum_of_cosines(t, speed, c["encounter"], c["phase"])
     out[:, 2] = _sum_of_cosines(t, speed, c["encounter"], c["phase"] + 0.5 * math.pi)  # -sin(phi): d(eta)/dt
     return out
+
+
+def orbital_acceleration_sequence(spec: DisturbanceSpec, seed: int, *, steps: int, dt: float,
+                                  forward_speed_m_s: float, gravity_m_s2: float) -> np.ndarray:
+    """The waves' orbital acceleration (m/s^2) at the vehicle's station, held over each of ``steps`` physics
+    steps, world frame as :func:`orbital_velocity_sequence` (x forward, z up): the water's own acceleration,
+    d/dt at a fixed point (the wave frequency w, not the encounter frequency: linear waves, where the material
+    derivative is the local one), of the velocity that function gives. It is what the Froude-Krylov force
+    rho V a and the added-mass reaction A a of the flow act with; the testbed does not apply it (MuJoCo's fluid
+    model has no acceleration term): ``models/remus100/README.md`` measures what leaving it out costs."""
+    t = np.arange(int(steps)) * float(dt)
+    out = np.zeros((t.size, 3))
+    if not spec.waves_significant_height_m:
+        return out
+    c = wave_components(spec, seed, forward_speed_m_s=forward_speed_m_s, gravity_m_s2=gravity_m_s2,
+                        moment_per_slope_Nm=0.0)
+    accel = c["amplitude_m"] * c["w"] ** 2 * np.exp(-c["k"] * spec.waves_depth_m)
+    heading = math.radians(spec.waves_heading_deg)
+    out[:, 0] = math.cos(heading) * _sum_of_cosines(t, accel, c["encounter"], c["phase"] + 0.5 * math.pi)  # -sin
+    out[:, 2] = _sum_of_cosines(t, accel, c["encounter"], c["phase"] + math.pi)  # -cos(phi)
+    return out

@@ -24,8 +24,9 @@ Equations of motion (Prestero's remus.m with v = p = r = 0, x_g = y_g = 0, x_b =
 API::
 
     PRESTERO                                  # the published coefficients (PresteroCoefficients)
-    derivative(c, state, delta, thrust)       # state' (6,)
-    simulate(c, state0, delta_seq, thrust, dt, substeps=1) -> (n+1, 6)   # fixed-step RK4
+    derivative(c, state, delta, thrust, flow=None)   # state' (6,); flow: the water's velocity (and acceleration)
+    simulate(c, state0, delta_seq, thrust, dt, substeps=1, flow=None) -> (n+1, 6)   # fixed-step RK4
+    flow_forces(c, u, w, q, theta, delta, thrust, flow)   # X, Z, M relative to a uniform, accelerating flow
     trim(c, speed) -> Trim                    # level flight (flight-path angle 0) at speed U
     linearise(c, trim) -> (A, B)              # x = (u, w, q, theta, depth), input delta, thrust held
     transfer_function(A, B, output) -> (num, den)   # 'pitch' or 'depth'
@@ -221,21 +222,72 @@ def _world_axis_terms(c: PresteroCoefficients, u: float, w: float, q: float, the
     return M, np.array([fx, fz, -xc * fz])
 
 
-def derivative(c: PresteroCoefficients, state, delta: float, thrust: float, _minv=None) -> np.ndarray:
-    """Time derivative of ``state = (u, w, q, x, z, theta)`` (z: depth, positive down)."""
+def rigid_mass_matrix(c: PresteroCoefficients) -> np.ndarray:
+    """The hull's own mass matrix in (u, w, q) at the centre of buoyancy (no added mass)."""
+    m = c.mass_kg
+    return np.array([[m, 0.0, m * c.z_g_m], [0.0, m, 0.0], [m * c.z_g_m, 0.0, c.i_yy_kg_m2]])
+
+
+def flow_forces(c: PresteroCoefficients, u: float, w: float, q: float, theta: float, delta: float, thrust: float,
+                flow, added_mass: np.ndarray | None = None) -> np.ndarray:
+    """X, Z, M in a uniform flow, ``flow = (v_x, v_z)`` or ``(v_x, v_z, a_x, a_z)``: the water's velocity (m/s)
+    and acceleration (m/s^2) at the vehicle, earth frame (x forward, z down).
+
+    Every hydrodynamic term sees the velocity relative to the water (u - u_c, w - w_c; Prestero's combined
+    coefficients with their rigid-body m u q, m w q, m z_g w q put back on the hull's own velocity). Given the
+    acceleration, the accelerating water adds the Froude-Krylov force rho V a (a: the acceleration in hull
+    components; at the centre of buoyancy, the origin: no moment; rho V = B / g) and the added mass's reaction to
+    the water's acceleration seen from the hull, M_A (a + q (-w_c, u_c)) (the time derivative of the flow's hull
+    components), with ``added_mass`` M_A (3 x 3, default Prestero's: X_udot, Z_wdot, Z_qdot, M_wdot, M_qdot), so
+    X = (rho V - X_udot) a_x, Z = (rho V - Z_wdot) a_z, M = -M_wdot a_z at q = 0. Without it they are left out, as
+    MuJoCo's fluid model (no acceleration term) leaves them out."""
+    vx, vz = flow[0], flow[1]
+    st, ct = math.sin(theta), math.cos(theta)
+    uc, wc = ct * vx - st * vz, st * vx + ct * vz  # earth (x, z down) to hull: the transpose of the kinematics
+    m = c.mass_kg
+    X, Z, M = forces(c, u - uc, w - wc, q, theta, delta, thrust)
+    f = np.array([X - m * q * wc, Z + m * q * uc, M - m * c.z_g_m * q * wc])  # rigid-body terms: the hull's velocity
+    if len(flow) == 4:
+        ax, az = flow[2], flow[3]
+        axb, azb = ct * ax - st * az, st * ax + ct * az
+        ma = mass_matrix(c) - rigid_mass_matrix(c) if added_mass is None else added_mass
+        displaced = c.buoyancy_n / c.gravity_m_s2
+        f += displaced * np.array([axb, azb, 0.0]) + ma @ np.array([axb - q * wc, azb + q * uc, 0.0])
+    return f
+
+
+def derivative(c: PresteroCoefficients, state, delta: float, thrust: float, _minv=None, flow=None) -> np.ndarray:
+    """Time derivative of ``state = (u, w, q, x, z, theta)`` (z: depth, positive down); ``flow``: the water's
+    velocity, or velocity and acceleration, earth frame, as :func:`flow_forces` takes it (None: still water)."""
     u, w, q, _x, _z, theta = state
+    if flow is None:
+        f = np.array(forces(c, u, w, q, theta, delta, thrust))
     if c.world_axis_added_mass:
-        M, fv = _world_axis_terms(c, u, w, q, theta)
-        acc = np.linalg.solve(M, np.array(forces(c, u, w, q, theta, delta, thrust)) + fv)
+        if flow is None:
+            M, fv = _world_axis_terms(c, u, w, q, theta)
+        elif len(flow) == 2:  # MuJoCo's armature: the world acceleration of the hull's own velocity
+            M, fv = _world_axis_terms(c, u, w, q, theta)
+            f = flow_forces(c, u, w, q, theta, delta, thrust, flow)
+        else:  # the added mass reacts to the acceleration relative to the water: its transport term too
+            st, ct = math.sin(theta), math.cos(theta)
+            uc, wc = ct * flow[0] - st * flow[1], st * flow[0] + ct * flow[1]
+            M, fv = _world_axis_terms(c, u - uc, w - wc, q, theta)
+            f = flow_forces(c, u, w, q, theta, delta, thrust, flow, added_mass=M - rigid_mass_matrix(c))
+        acc = np.linalg.solve(M, f + fv)
     else:
+        if flow is not None:
+            f = flow_forces(c, u, w, q, theta, delta, thrust, flow)
         minv = np.linalg.inv(mass_matrix(c)) if _minv is None else _minv
-        acc = minv @ np.array(forces(c, u, w, q, theta, delta, thrust))
+        acc = minv @ f
     st, ct = math.sin(theta), math.cos(theta)
     return np.array([acc[0], acc[1], acc[2], u * ct + w * st, -u * st + w * ct, q])
 
 
-def simulate(c: PresteroCoefficients, state0, delta_seq, thrust: float, dt: float, substeps: int = 1) -> np.ndarray:
+def simulate(c: PresteroCoefficients, state0, delta_seq, thrust: float, dt: float, substeps: int = 1,
+             flow=None, t0: float = 0.0) -> np.ndarray:
     """Fixed-step RK4: ``delta_seq[k]`` (rad) held over step k of length ``dt`` (split in ``substeps``).
+    ``flow``: None (still water) or a function of time t (s, from ``t0`` at the first step) giving the water's
+    (v_x, v_z) or (v_x, v_z, a_x, a_z) as :func:`flow_forces` takes it, evaluated at each RK4 stage.
 
     Returns the states at the start of every step and after the last, shape (len(delta_seq) + 1, 6).
     """
@@ -244,13 +296,17 @@ def simulate(c: PresteroCoefficients, state0, delta_seq, thrust: float, dt: floa
     out = np.empty((len(delta_seq) + 1, 6))
     out[0] = x
     h = dt / substeps
+    t = float(t0)
+    still = lambda _t: None  # noqa: E731
+    at = still if flow is None else flow
     for k, d in enumerate(delta_seq):
         for _ in range(substeps):
-            k1 = derivative(c, x, d, thrust, minv)
-            k2 = derivative(c, x + 0.5 * h * k1, d, thrust, minv)
-            k3 = derivative(c, x + 0.5 * h * k2, d, thrust, minv)
-            k4 = derivative(c, x + h * k3, d, thrust, minv)
+            k1 = derivative(c, x, d, thrust, minv, at(t))
+            k2 = derivative(c, x + 0.5 * h * k1, d, thrust, minv, at(t + 0.5 * h))
+            k3 = derivative(c, x + 0.5 * h * k2, d, thrust, minv, at(t + 0.5 * h))
+            k4 = derivative(c, x + h * k3, d, thrust, minv, at(t + h))
             x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            t += h
         out[k + 1] = x
     return out
 

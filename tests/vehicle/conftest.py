@@ -25,9 +25,10 @@ def realised(remus):
     return R.realised_terms(remus.design)
 
 
-def run_mujoco(r, plane_cmd, duration, autopilot=None):
+def run_mujoco(r, plane_cmd, duration, autopilot=None, wind=None):
     """Fly the MuJoCo model from its trim: ``plane_cmd(t)`` (rad, absolute) or ``autopilot(t, y)`` with y = (u, w,
-    q, depth, theta, plane) every CONTROL_DT. Returns rows (t, u, w, q, depth, theta, plane) every CONTROL_DT."""
+    q, depth, theta, plane) every CONTROL_DT; ``wind``: the water's velocity per physics step (``opt.wind``, as the
+    testbed sets it, (steps, 3)). Returns rows (t, u, w, q, depth, theta, plane) every CONTROL_DT."""
     m, d = r.trim_data()
     adr = {n: int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, n)]) for n in R.SENSORS}
     sd = d.sensordata
@@ -44,14 +45,21 @@ def run_mujoco(r, plane_cmd, duration, autopilot=None):
     for k in range(n):
         t = k * CONTROL_DT
         d.ctrl[0] = autopilot(t, out[k, 1:]) if autopilot else plane_cmd(t)
-        mujoco.mj_step(m, d, nstep=per)
+        if wind is None:
+            mujoco.mj_step(m, d, nstep=per)
+        else:
+            for i in range(k * per, (k + 1) * per):
+                m.opt.wind[:] = wind[i]
+                mujoco.mj_step(m, d)
         out[k + 1] = ((k + 1) * CONTROL_DT, *y())
     return out
 
 
-def run_reference(c, plane_seq=None, duration=0.0, autopilot=None, servo=None, speed=1.5, depth0=R.DEFAULT_DEPTH_M):
+def run_reference(c, plane_seq=None, duration=0.0, autopilot=None, servo=None, speed=1.5, depth0=R.DEFAULT_DEPTH_M,
+                  flow=None):
     """The numpy reference from its own trim: ``plane_seq[k]`` (rad, absolute) held over CONTROL_DT step k, or an
-    ``autopilot`` behind a servo model (rate limit then first-order lag, as the MuJoCo servo). RK4, 10 ms."""
+    ``autopilot`` behind a servo model (rate limit then first-order lag, as the MuJoCo servo). RK4, 10 ms;
+    ``flow(t)``: the water's (v_x, v_z, a_x, a_z) as ``prestero.simulate`` takes it."""
     t0 = prestero.trim(c, speed)
     x = np.array([t0.u_m_s, t0.w_m_s, 0.0, 0.0, depth0, t0.theta_rad])
     n = len(plane_seq) if plane_seq is not None else int(round(duration / CONTROL_DT))
@@ -72,6 +80,29 @@ def run_reference(c, plane_seq=None, duration=0.0, autopilot=None, servo=None, s
                 cmd_slewed += min(max(cmd - cmd_slewed, -step), step)
                 delta = cmd_slewed + (delta - cmd_slewed) * math.exp(-h / servo.time_constant_s)
                 seq.append(delta)
-        x = prestero.simulate(c, x, seq, t0.thrust_n, CONTROL_DT / sub)[-1]
+        x = prestero.simulate(c, x, seq, t0.thrust_n, CONTROL_DT / sub, flow=flow, t0=k * CONTROL_DT)[-1]
         out[k + 1] = ((k + 1) * CONTROL_DT, x[0], x[1], x[2], x[4], x[5], delta)
     return out
+
+
+def depth_autopilot(delta0, target_depth):
+    """Depth error to a pitch reference (P, limited to 20 deg), pitch and rate to the plane (PD): nose down to dive."""
+    def ap(time, y):
+        _u, _w, q, z, theta, _plane = y
+        theta_ref = float(np.clip(-0.15 * (target_depth - z), -0.35, 0.35))
+        return float(np.clip(delta0 + 2.0 * (theta - theta_ref) + 1.5 * q, -0.43, 0.43))
+    return ap
+
+
+DEPTH_CHANGE_S = 20.0  # the 5 m depth change both models fly (4.4 m reached in 20 s)
+
+
+@pytest.fixture(scope="session")
+def depth_change(remus, realised):
+    """The 5 m depth change in still water: (MuJoCo, reference with the realised terms), flown once."""
+    target = R.DEFAULT_DEPTH_M + 5.0
+    mj = run_mujoco(remus, None, DEPTH_CHANGE_S, autopilot=depth_autopilot(remus.trim.plane_rad, target))
+    ref = run_reference(realised, duration=DEPTH_CHANGE_S,
+                        autopilot=depth_autopilot(prestero.trim(realised, 1.5).delta_rad, target),
+                        servo=remus.design.servo)
+    return mj, ref

@@ -23,7 +23,6 @@ import pytest
 from scipy import signal
 
 from auvmj.vehicle import prestero as P
-from auvmj.vehicle import remus100 as R
 
 from .conftest import run_mujoco, run_reference
 
@@ -102,20 +101,8 @@ def test_doublet_matches_the_reference(remus, realised):
     assert err["pitch"] < 0.03 and err["depth"] < 0.03 and err["speed"] < 0.002, err
 
 
-def _autopilot(delta0, target_depth):
-    """Depth error to a pitch reference (P, limited to 20 deg), pitch and rate to the plane (PD): nose down to dive."""
-    def ap(time, y):
-        _u, _w, q, z, theta, _plane = y
-        theta_ref = float(np.clip(-0.15 * (target_depth - z), -0.35, 0.35))
-        return float(np.clip(delta0 + 2.0 * (theta - theta_ref) + 1.5 * q, -0.43, 0.43))
-    return ap
-
-
-def test_depth_change_matches_the_reference(remus, realised):
-    target = R.DEFAULT_DEPTH_M + 5.0
-    mj = run_mujoco(remus, None, 20.0, autopilot=_autopilot(remus.trim.plane_rad, target))
-    ref = run_reference(realised, duration=20.0, autopilot=_autopilot(P.trim(realised, 1.5).delta_rad, target),
-                        servo=remus.design.servo)
+def test_depth_change_matches_the_reference(depth_change):
+    mj, ref = depth_change
     assert mj[-1, 4] - mj[0, 4] > 4.0  # it did go down about 5 m
     err = _compare(mj, ref)
     assert err["depth"] < 0.005 and err["pitch"] < 0.02 and err["plane"] < 0.05 and err["speed"] < 0.002, err
