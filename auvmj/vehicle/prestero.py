@@ -222,6 +222,18 @@ def _world_axis_terms(c: PresteroCoefficients, u: float, w: float, q: float, the
     return M, np.array([fx, fz, -xc * fz])
 
 
+def _solve3(M, b) -> tuple[float, float, float]:
+    """x with M x = b for a 3 x 3 M (Cramer's rule in floats: numpy's solve costs more than the model here)."""
+    (a, b_, c), (d, e, f), (g, h, i) = M.tolist() if hasattr(M, "tolist") else M
+    r0, r1, r2 = (float(v) for v in b)
+    ei_fh, fg_di, dh_eg = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * ei_fh + b_ * fg_di + c * dh_eg
+    x0 = (r0 * ei_fh + b_ * (f * r2 - r1 * i) + c * (r1 * h - e * r2)) / det
+    x1 = (a * (r1 * i - f * r2) + r0 * fg_di + c * (d * r2 - r1 * g)) / det
+    x2 = (a * (e * r2 - r1 * h) + b_ * (r1 * g - d * r2) + r0 * dh_eg) / det
+    return x0, x1, x2
+
+
 def rigid_mass_matrix(c: PresteroCoefficients) -> np.ndarray:
     """The hull's own mass matrix in (u, w, q) at the centre of buoyancy (no added mass)."""
     m = c.mass_kg
@@ -273,7 +285,7 @@ def derivative(c: PresteroCoefficients, state, delta: float, thrust: float, _min
             uc, wc = ct * flow[0] - st * flow[1], st * flow[0] + ct * flow[1]
             M, fv = _world_axis_terms(c, u - uc, w - wc, q, theta)
             f = flow_forces(c, u, w, q, theta, delta, thrust, flow, added_mass=M - rigid_mass_matrix(c))
-        acc = np.linalg.solve(M, f + fv)
+        acc = _solve3(M, f + fv)
     else:
         if flow is not None:
             f = flow_forces(c, u, w, q, theta, delta, thrust, flow)

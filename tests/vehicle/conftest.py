@@ -102,7 +102,47 @@ def depth_change(remus, realised):
     """The 5 m depth change in still water: (MuJoCo, reference with the realised terms), flown once."""
     target = R.DEFAULT_DEPTH_M + 5.0
     mj = run_mujoco(remus, None, DEPTH_CHANGE_S, autopilot=depth_autopilot(remus.trim.plane_rad, target))
-    ref = run_reference(realised, duration=DEPTH_CHANGE_S,
-                        autopilot=depth_autopilot(prestero.trim(realised, 1.5).delta_rad, target),
-                        servo=remus.design.servo)
-    return mj, ref
+    return mj, depth_change_reference(remus, realised)
+
+
+# What the MuJoCo runs are asserted within of the reference with the realised terms (largest error over the run as a
+# share of the reference's excursion; speed relative): tests/vehicle/test_remus100_dynamics.py derives them.
+DOUBLET_TOLERANCE = {"pitch": 0.03, "depth": 0.03, "speed": 0.002}
+DEPTH_CHANGE_TOLERANCE = {"depth": 0.005, "pitch": 0.02, "plane": 0.05, "speed": 0.002}
+
+
+def compare(mj, ref) -> dict[str, float]:
+    """Largest difference over the run of depth, pitch and plane (each from its start) as a share of the
+    reference's excursion, and of the speed relative to the reference's."""
+    out = {}
+    for name, i in (("depth", 4), ("pitch", 5), ("plane", 6)):
+        exc = np.max(abs(ref[:, i] - ref[0, i]))
+        out[name] = float(np.max(abs((mj[:, i] - mj[0, i]) - (ref[:, i] - ref[0, i]))) / exc)
+    s_mj, s_ref = np.hypot(mj[:, 1], mj[:, 2]), np.hypot(ref[:, 1], ref[:, 2])
+    out["speed"] = float(np.max(abs(s_mj / s_ref - 1.0)))
+    return out
+
+
+def doublet_reference(r, c, mj):
+    """The reference ``c`` flown with the plane angles of the MuJoCo doublet ``mj`` about its own trim."""
+    seq = prestero.trim(c, 1.5).delta_rad + (0.5 * (mj[:-1, 6] + mj[1:, 6]) - r.trim.plane_rad)
+    return run_reference(c, seq)
+
+
+def depth_change_reference(r, c):
+    """The reference ``c`` flying the 5 m depth change behind the servo model, from its own trim."""
+    return run_reference(c, duration=DEPTH_CHANGE_S, autopilot=depth_autopilot(prestero.trim(c, 1.5).delta_rad,
+                                                                               R.DEFAULT_DEPTH_M + 5.0),
+                         servo=r.design.servo)
+
+
+@pytest.fixture(scope="session")
+def doublet(remus, realised):
+    """The +-10 deg plane doublet (1 s + 1 s, 6 s, open loop): (MuJoCo, reference with the realised terms)."""
+    ten = math.radians(10.0)
+
+    def plane(time):
+        return remus.trim.plane_rad + (ten if time < 1.0 else (-ten if time < 2.0 else 0.0))
+
+    mj = run_mujoco(remus, plane, 6.0)
+    return mj, doublet_reference(remus, realised, mj)

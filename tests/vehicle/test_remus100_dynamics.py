@@ -24,7 +24,7 @@ from scipy import signal
 
 from auvmj.vehicle import prestero as P
 
-from .conftest import run_mujoco, run_reference
+from .conftest import DEPTH_CHANGE_TOLERANCE, DOUBLET_TOLERANCE, compare
 
 W = np.logspace(math.log10(0.05), math.log10(5.0), 60)
 
@@ -75,34 +75,13 @@ def test_plane_to_pitch_tf_is_the_linear_model_s(remus, linear):
     assert len(den) == 6 and np.isclose(den[-1], 0.0, atol=1e-6)  # 5 states; the depth integrator's pole at 0
 
 
-def _compare(mj, ref):
-    out = {}
-    for name, i in (("depth", 4), ("pitch", 5), ("plane", 6)):
-        exc = np.max(abs(ref[:, i] - ref[0, i]))
-        out[name] = np.max(abs((mj[:, i] - mj[0, i]) - (ref[:, i] - ref[0, i]))) / exc
-    s_mj, s_ref = np.hypot(mj[:, 1], mj[:, 2]), np.hypot(ref[:, 1], ref[:, 2])
-    out["speed"] = np.max(abs(s_mj / s_ref - 1.0))
-    return out
-
-
-def test_doublet_matches_the_reference(remus, realised):
-    t = remus.trim
-    ten = math.radians(10.0)
-
-    def plane(time):
-        return t.plane_rad + (ten if time < 1.0 else (-ten if time < 2.0 else 0.0))
-
-    mj = run_mujoco(remus, plane, 6.0)
-    ref0 = P.trim(realised, 1.5)
-    # the same plane angles (the servo's output in MuJoCo), about each model's own trim
-    seq = ref0.delta_rad + (0.5 * (mj[:-1, 6] + mj[1:, 6]) - t.plane_rad)
-    ref = run_reference(realised, seq)
-    err = _compare(mj, ref)
-    assert err["pitch"] < 0.03 and err["depth"] < 0.03 and err["speed"] < 0.002, err
+def test_doublet_matches_the_reference(doublet):
+    err = compare(*doublet)  # the same plane angles (the servo's output in MuJoCo), about each model's own trim
+    assert all(err[k] < tol for k, tol in DOUBLET_TOLERANCE.items()), err
 
 
 def test_depth_change_matches_the_reference(depth_change):
     mj, ref = depth_change
     assert mj[-1, 4] - mj[0, 4] > 4.0  # it did go down about 5 m
-    err = _compare(mj, ref)
-    assert err["depth"] < 0.005 and err["pitch"] < 0.02 and err["plane"] < 0.05 and err["speed"] < 0.002, err
+    err = compare(mj, ref)
+    assert all(err[k] < tol for k, tol in DEPTH_CHANGE_TOLERANCE.items()), err
