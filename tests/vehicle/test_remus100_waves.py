@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -40,7 +41,7 @@ class SeaFlow:
     """The water's (v_x, v_z[, a_x, a_z]) at the vehicle, earth frame with z down, at the RK4 stages of a 10 ms
     step (t_k and t_k + 5 ms): the components of the testbed's own sequences, computed once for all stages."""
 
-    def __init__(self, acceleration: bool):
+    def __init__(self, acceleration: bool, along_path: bool = False):
         c = wave_components(SEA, SEED, forward_speed_m_s=SPEED, gravity_m_s2=9.81, moment_per_slope_Nm=0.0)
         speed = c["amplitude_m"] * c["w"] * np.exp(-c["k"] * SEA.waves_depth_m)
         heading = math.cos(math.radians(SEA.waves_heading_deg))
@@ -48,8 +49,11 @@ class SeaFlow:
         phi = np.outer(t, c["encounter"]) + c["phase"]
         cs, sn = np.cos(phi), np.sin(phi)
         columns = [heading * cs @ speed, sn @ speed]  # v_x; v_z down = -(-sin) (the sequence's z is up)
+        # the local acceleration (d/dt at a fixed point: the wave frequency), or along the vehicle's path (the
+        # encounter frequency: the acceleration of the frame that moves with the water the vehicle is in)
+        rate = speed * (c["encounter"] if along_path else c["w"])
         if acceleration:
-            columns += [-heading * sn @ (speed * c["w"]), cs @ (speed * c["w"])]
+            columns += [-heading * sn @ rate, cs @ rate]
         self.values = np.column_stack(columns)
 
     def __call__(self, t: float):
@@ -105,3 +109,49 @@ def test_the_testbeds_error_in_waves_is_the_card_s(runs):
     # the waves' own pitch response, testbed against the full equations: about twice (6.2 against 3.1 deg RMS)
     testbed, full = _difference(runs["testbed"], runs["calm"]), _difference(runs["full"], runs["calm"])
     assert 1.7 < testbed["pitch_rms_deg"] / full["pitch_rms_deg"] < 2.3, (testbed, full)
+
+
+def test_the_water_frame_carries_the_acceleration_natively(remus, realised, runs):
+    """The card's native route: MuJoCo flown in the frame of the water (opt.wind = 0, opt.gravity = g - a each
+    physics step, a the flow's acceleration along the path), the autopilot reading the earth-frame depth (the
+    model's plus the water's displacement). It is the reference with the along-path acceleration (measured 0.054
+    deg RMS, 0.006 m), and a fifth of today's error from the reference with the local one (0.96 deg RMS, 2.3 peak)."""
+    m, d = remus.trim_data()
+    flow = SeaFlow(True, along_path=True)
+    per, n = int(round(CONTROL_DT / m.opt.timestep)), round(DURATION_S / CONTROL_DT)
+    c = wave_components(SEA, SEED, forward_speed_m_s=SPEED, gravity_m_s2=9.81, moment_per_slope_Nm=0.0)
+    speed = c["amplitude_m"] * c["w"] * np.exp(-c["k"] * SEA.waves_depth_m)
+    t = (np.arange(n * per) + 0.5) * m.opt.timestep  # mid-step: the acceleration held over each step
+    phi = np.outer(t, c["encounter"]) + c["phase"]
+    accel = np.column_stack([-math.cos(math.radians(SEA.waves_heading_deg)) * np.sin(phi) @ (speed * c["encounter"]),
+                             -np.cos(phi) @ (speed * c["encounter"])])  # earth x forward, z up
+    g0 = m.opt.gravity.copy()
+    v0 = flow(0.0)
+    joint = {j: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in ("surge", "heave")}
+    slides = np.array([m.jnt_axis[joint[j]][[0, 2]] for j in ("surge", "heave")])
+    d.qvel[:2] -= np.linalg.solve(slides.T, [v0[0], -v0[1]])  # the velocity relative to the water (z up)
+    mujoco.mj_forward(m, d)
+    sensor = {k: int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, k)]) for k in R.SENSORS}
+
+    def earth_depth(time):  # the model's depth plus the water's displacement (down) since t = 0
+        return d.sensordata[sensor["depth"] + 2] - (speed / c["encounter"]) @ (
+            np.cos(c["encounter"] * time + c["phase"]) - np.cos(c["phase"]))
+
+    ap = depth_autopilot(remus.trim.plane_rad, R.DEFAULT_DEPTH_M + 5.0)
+    rows = [(d.sensordata[sensor["pitch"]], earth_depth(0.0))]
+    for k in range(n):
+        y = (0.0, 0.0, d.sensordata[sensor["pitch_rate"]], rows[-1][1], rows[-1][0], 0.0)
+        d.ctrl[0] = ap(k * CONTROL_DT, y)
+        for i in range(k * per, (k + 1) * per):
+            m.opt.gravity[:] = g0 - (accel[i, 0], 0.0, accel[i, 1])
+            mujoco.mj_step(m, d)
+        rows.append((d.sensordata[sensor["pitch"]], earth_depth((k + 1) * CONTROL_DT)))
+    water = np.zeros((n + 1, 7))
+    water[:, 5], water[:, 4] = np.array(rows).T
+    d0 = P.trim(realised, SPEED).delta_rad
+    path = run_reference(realised, duration=DURATION_S, autopilot=depth_autopilot(d0, R.DEFAULT_DEPTH_M + 5.0),
+                         servo=remus.design.servo, flow=flow)
+    native = _difference(water, path)
+    assert native["pitch_rms_deg"] < 0.1 and native["depth_peak_m"] < 0.015, native
+    local = _difference(water, runs["full"])
+    assert local["pitch_rms_deg"] < 0.3 * STATED["pitch_rms_deg"], local
