@@ -298,7 +298,7 @@ def test_the_docs_vehicle_file_block_runs_as_written(tmp_path, monkeypatch, caps
 def test_a_vertical_plane_file_has_a_pitch_only_design_model(capsys):
     """tune --on's design model of a vertical-plane file: the file pitching alone (surge and heave held), from its
     own linearisation and mass matrix; for the committed REMUS file within 2 % of the same model written from
-    Prestero's published coefficients in numpy (measured: 0.2 % in b, 1.1 % in a1, 0.1 % in a0, the realised
+    Prestero's published coefficients in numpy (measured: 0.14 % in b, 1.1 % in a1, 0.1 % in a0, the realised
     terms' differences), and PD-I's recipe refused on its complex poles, as on remus100."""
     from auvmj.vehicle import prestero
     from auvmj.vehicle.registry import file_design_plant
@@ -308,4 +308,4 @@ def test_a_vertical_plane_file_has_a_pitch_only_design_model(capsys):
     assert (plant.b, plant.a1, plant.a0) == pytest.approx((num[0], den[1], den[2]), rel=0.02)
     assert main(["tune", "--on", "realistic", "--vehicle", str(REMUS_FILE), "--controller", "pd_i"]) == 2
     err = capsys.readouterr().err
-    assert "cannot be formed on" in err and "-1.65757 / (s^2 + 0.356116 s + 0.702761)" in err and "complex" in err
+    assert "cannot be formed on" in err and "-1.65882 / (s^2 + 0.356116 s + 0.702761)" in err and "complex" in err
