@@ -509,6 +509,10 @@ def join(address: str, campaign: Campaign | None = None, *, timeout_s: float = R
     scratch = tempfile.mkdtemp(prefix=f"{SCRATCH_PREFIX}{os.getpid()}-")
     outcome: dict[str, BaseException | None] = {}
 
+    # Ray's C++ core worker logs its connection retries (rpc_client.h warnings) to this process's stderr,
+    # before auvmj's one line; errors only, unless the user set the level (RAY_BACKEND_LOG_LEVEL, Ray's own)
+    os.environ.setdefault("RAY_BACKEND_LOG_LEVEL", "error")
+
     def init() -> None:
         try:
             env = None if campaign is None else runtime_env(campaign, scratch)
