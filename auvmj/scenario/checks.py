@@ -53,20 +53,6 @@ def non_negative(value: Any) -> float:
     return x
 
 
-def pitch_angle(value: Any) -> float:
-    x = _float(value)
-    if abs(x) >= MAX_PITCH_DEG:
-        raise Invalid(f"must be a pitch angle with |value| < {MAX_PITCH_DEG:g} deg")
-    return x
-
-
-def nonzero_pitch_angle(value: Any) -> float:
-    x = pitch_angle(value)
-    if x == 0.0:
-        raise Invalid("must be non-zero (a zero step has no response to measure)")
-    return x
-
-
 def deflection_limit(value: Any) -> float:
     x = _float(value)
     if not 0.0 < x < 90.0:
@@ -112,12 +98,6 @@ def times_list(value: Any) -> tuple[float, ...]:
     return xs
 
 
-def angles_list(value: Any) -> tuple[float, ...]:
-    if not isinstance(value, list) or not value:
-        raise Invalid("must be a non-empty list of angles")
-    return tuple(pitch_angle(v) for v in value)
-
-
 VEHICLES = ("paper", "remus100")  # the shipped vehicles; any other value is the path of an MJCF file
 
 
@@ -131,6 +111,39 @@ def path_text(value: Any) -> str:
     if not isinstance(value, str) or not value:
         raise Invalid("must be a file path (a non-empty string)")
     return value
+
+
+def magnitude_checks(limit: float, allowed: str, *, inclusive: bool, plural: str):
+    """The three checks of one reference quantity: a finite value with ``|value| < limit`` (``<=`` when
+    ``inclusive``; ``allowed`` says what is allowed), the same non-zero (a step's size), and a non-empty
+    list of such values (``plural``: what the list holds). The pitch (deg) and the depth (m) are two
+    parameter sets of it."""
+
+    def value_check(value: Any) -> float:
+        x = _float(value)
+        if (abs(x) > limit) if inclusive else (abs(x) >= limit):
+            raise Invalid(allowed)
+        return x
+
+    def nonzero_check(value: Any) -> float:
+        x = value_check(value)
+        if x == 0.0:
+            raise Invalid("must be non-zero (a zero step has no response to measure)")
+        return x
+
+    def list_check(value: Any) -> tuple[float, ...]:
+        if not isinstance(value, list) or not value:
+            raise Invalid(f"must be a non-empty list of {plural}")
+        return tuple(value_check(v) for v in value)
+
+    return value_check, nonzero_check, list_check
+
+
+# A pitch reference or attitude (deg), and a depth reference (m from the trim depth).
+pitch_angle, nonzero_pitch_angle, angles_list = magnitude_checks(
+    MAX_PITCH_DEG, f"must be a pitch angle with |value| < {MAX_PITCH_DEG:g} deg", inclusive=False, plural="angles")
+depth_change, nonzero_depth_change, depth_list = magnitude_checks(
+    MAX_DEPTH_CHANGE_M, f"must be within +-{MAX_DEPTH_CHANGE_M:g} m of the trim depth", inclusive=True, plural="depths")
 
 
 def key_field(check, doc: str, default: Any = None) -> Any:
@@ -151,23 +164,3 @@ def as_table(source: str, key: str, value: Any) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise failure(source, key, value, "must be a table")
     return value
-
-
-def depth_change(value: Any) -> float:
-    x = finite(value)
-    if abs(x) > MAX_DEPTH_CHANGE_M:
-        raise Invalid(f"must be within +-{MAX_DEPTH_CHANGE_M:g} m of the trim depth")
-    return x
-
-
-def nonzero_depth_change(value: Any) -> float:
-    x = depth_change(value)
-    if x == 0.0:
-        raise Invalid("must be non-zero (a zero step has no response to measure)")
-    return x
-
-
-def depth_list(value: Any) -> tuple[float, ...]:
-    if not isinstance(value, list) or not value:
-        raise Invalid("must be a non-empty list of depths")
-    return tuple(depth_change(v) for v in value)
