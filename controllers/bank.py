@@ -3,12 +3,10 @@
 Each controller is the :class:`~controllers.discrete.DiscreteController` of its own structure and
 gains (the same Tustin matrices, limit and anti-windup flag, taken from it, not recomputed), padded
 with zeros to the largest order in the bank, so PD-I, I-PD, I-1st, I-2nd and PD run side by side in
-one update. The arithmetic is the per-sample controller's, operation for operation: the output
-``C x + D w`` and the next state ``A x + B w`` are summed in the same order (a padded term adds
-``0.0 * 0.0``, which changes no sum), the output is clipped to the limit, and the conditional-
-integration anti-windup holds each controller's integrator (or, where its realisation names none, its
-whole state) exactly where ``DiscreteController.step`` would. So the
-bank's commands equal the per-sample controller's bit for bit (``tests/sim/test_batch.py``).
+one update: the one Tustin update, :func:`controllers.discrete.tustin_update`, in its form for arrays
+of N, whose form for plain floats is ``DiscreteController.step``; the two are the same operations in
+the same order, so the bank's commands equal the per-sample controller's bit for bit
+(``tests/controllers/test_discrete.py``, ``tests/sim/test_batch.py``).
 
 Inputs per sample are arrays of N: reference r (rad), measured pitch theta (rad), pitch rate q
 (rad/s); the output is the N held stern-plane commands (rad). Controllers see observations only.
@@ -20,7 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from controllers.discrete import DiscreteController
+from controllers.discrete import DiscreteController, tustin_update
 
 
 class DiscreteControllerBank:
@@ -41,13 +39,11 @@ class DiscreteControllerBank:
         self._limit = np.full(n, np.inf)
         self._anti_windup = np.zeros(n, dtype=bool)
         self._held = np.zeros((order, n), dtype=bool)  # the states anti-windup holds, per controller
-        for e, dc in enumerate(controllers):
+        for e, dc in enumerate(controllers):  # each one's kernel rows [C, D] and [A, B], padded to the order
             k = dc._n
-            if k:
-                m[0, :k, e] = dc._cd
-                m[1:1 + k, :k, e] = np.array(dc._ad)
-                m[1:1 + k, order:, e] = np.array(dc._bd)
-            m[0, order:, e] = dc._dd
+            rows = np.array(dc._m)
+            m[:1 + k, :k, e] = rows[:, :k]
+            m[:1 + k, order:, e] = rows[:, k:]
             if dc.limit is not None:
                 self._limit[e] = dc.limit
             self._anti_windup[e] = dc.anti_windup
@@ -79,26 +75,6 @@ class DiscreteControllerBank:
         return self._x
 
     def step(self, r: np.ndarray, theta: np.ndarray, q: np.ndarray) -> np.ndarray:
-        o, w = self.order, self._w
-        w[:o] = self._x
-        w[o], w[o + 1], w[o + 2] = r, theta, q
-        y = np.multiply(self._m, w, out=self._product).sum(axis=1)
-        u_free, x_next = y[0], y[1:]
-        lim = self._limit
-        u = np.where(u_free > lim, lim, np.where(u_free < -lim, -lim, u_free))
-        saturated = u != u_free
-        self.saturated = saturated
-        if o:
-            hold = saturated & self._anti_windup
-            if hold.any():
-                held = self._held
-                # the held states' share of the next output, summed over the states in order as
-                # DiscreteController does (a state not held adds 0.0)
-                change = np.where(held, x_next - self._x, 0.0)
-                pushed = np.multiply(self._m[0, :o], change).sum(axis=0)
-                beyond = u_free - u  # > 0: above the upper stop
-                hold &= pushed * beyond > 0.0  # the update would wind the integrator further into saturation
-                restore = held & hold
-                x_next[restore] = self._x[restore]
-            self._x = x_next
+        u, self.saturated, self._x = tustin_update(self._m, self._x, r, theta, q, self._limit, self._anti_windup,
+                                                   self._held, (self._w, self._product))
         return u

@@ -46,6 +46,69 @@ def tustin(a, b, c, d, dt: float):
     return ad, bd, cd, dd
 
 
+def tustin_update(m, x, r, theta, q, limit, anti_windup, held, work=None):
+    """One sample of the sampled law, the one Tustin update: ``(u, saturated, x_next)``.
+
+    ``m`` holds the coefficients against the stacked inputs ``[x; r; theta; q]``: row 0 the output's
+    ``[C, D]``, rows 1.. each state's ``[A, B]``. The free output ``u_free = C x + D w`` and the next state
+    ``A x + B w`` are summed term by term in that order; ``u`` is ``u_free`` clipped to +-``limit``
+    (``saturated``: it was); with ``anti_windup``, while saturated, the ``held`` states (the integrator,
+    or the whole state) keep their value when their share of the next output, ``sum_j C[j] (x_next[j] -
+    x[j])``, would push the command further past the limit (conditional integration).
+
+    Two forms of the same operations in the same order, so they give the same bits
+    (``tests/controllers/test_discrete.py``):
+
+    - one controller (the loop): ``m`` nested lists (1 + order rows of order + 3 floats), ``x`` a list,
+      ``r``, ``theta``, ``q`` floats, ``limit`` a float or None, ``anti_windup`` a bool, ``held`` the
+      held states' indices; plain Python floats, which for these 0- to 3-state laws beat numpy's
+      per-call overhead by a wide margin in a per-sample loop;
+    - N controllers (the bank): ``m`` an array (1 + order, order + 3, N), zero-padded to the largest
+      order (a padded term adds 0.0 * 0.0, which changes no sum), ``x`` (order, N), ``r``, ``theta``,
+      ``q``, ``limit`` (inf: none) and ``anti_windup`` arrays of N, ``held`` a boolean (order, N);
+      ``work``: optional buffers (the stacked inputs, (order + 3, N), and the products, m's shape).
+      numpy sums a non-innermost axis term by term in order, the loop's order.
+    """
+    o = len(x)
+    if isinstance(m, list):  # one controller, plain floats
+        out = m[0]
+        u_free = sum(c * xi for c, xi in zip(out, x)) + out[o] * r + out[o + 1] * theta + out[o + 2] * q
+        u = u_free
+        if limit is not None:
+            u = limit if u_free > limit else (-limit if u_free < -limit else u_free)
+        saturated = bool(u != u_free)
+        if not o:
+            return u, saturated, x
+        x_next = [sum(a * xi for a, xi in zip(row, x)) + row[o] * r + row[o + 1] * theta + row[o + 2] * q
+                  for row in m[1:]]
+        if saturated and anti_windup:
+            beyond = u_free - u  # > 0: above the upper stop
+            pushed = sum(out[j] * (x_next[j] - x[j]) for j in held)  # the held states' share of the next output
+            if pushed * beyond > 0.0:  # the update would wind the integrator further into saturation
+                for j in held:
+                    x_next[j] = x[j]
+        return u, saturated, x_next
+    # N controllers, arrays
+    w, product = work if work is not None else (np.empty((o + 3, m.shape[-1])), np.empty_like(m))
+    w[:o] = x
+    w[o], w[o + 1], w[o + 2] = r, theta, q
+    y = np.multiply(m, w, out=product).sum(axis=1)
+    u_free, x_next = y[0], y[1:]
+    u = np.where(u_free > limit, limit, np.where(u_free < -limit, -limit, u_free))
+    saturated = u != u_free
+    if not o:
+        return u, saturated, x
+    hold = saturated & anti_windup
+    if hold.any():
+        beyond = u_free - u  # > 0: above the upper stop
+        # the held states' share of the next output, summed over the states in order (a state not held adds 0.0)
+        pushed = np.multiply(m[0, :o], np.where(held, x_next - x, 0.0)).sum(axis=0)
+        hold &= pushed * beyond > 0.0  # the update would wind the integrator further into saturation
+        restore = held & hold
+        x_next[restore] = x[restore]
+    return u, saturated, x_next
+
+
 def _finite(matrices) -> bool:
     return all(np.all(np.isfinite(np.asarray(m, dtype=float))) for m in matrices)
 
@@ -105,6 +168,8 @@ class DiscreteController:
         self._cd = list(map(float, np.atleast_2d(cd)[0])) if ss.order else []
         self._dd = list(map(float, np.atleast_2d(dd)[0]))
         self._n = ss.order
+        # the kernel's layout (tustin_update): [C, D], then each state's [A, B]
+        self._m = [self._cd + self._dd] + [a + b for a, b in zip(self._ad, self._bd)]
         # The states anti-windup holds: the integrator alone, or the whole state when none is named.
         # Tustin keeps a decoupled integrator decoupled (Ad's row and column for it are the identity's).
         self.held_states = (ss.integrator,) if ss.integrator is not None else tuple(range(ss.order))
@@ -118,30 +183,7 @@ class DiscreteController:
     def state(self) -> tuple[float, ...]:
         return tuple(self._x)
 
-    def _output(self, x: list[float], w: tuple[float, float, float]) -> float:
-        d = self._dd
-        return sum(c * xi for c, xi in zip(self._cd, x)) + d[0] * w[0] + d[1] * w[1] + d[2] * w[2]
-
     def step(self, r: float, theta: float, q: float) -> float:
-        w = (r, theta, q)
-        x = self._x
-        u_free = self._output(x, w)
-        u = u_free
-        lim = self.limit
-        if lim is not None:
-            u = lim if u_free > lim else (-lim if u_free < -lim else u_free)
-        self.saturated = bool(u != u_free)
-        if self._n:
-            x_next = [
-                sum(a * xi for a, xi in zip(arow, x)) + brow[0] * r + brow[1] * theta + brow[2] * q
-                for arow, brow in zip(self._ad, self._bd)
-            ]
-            if self.saturated and self.anti_windup:
-                beyond = u_free - u  # > 0: above the upper stop
-                cd, held = self._cd, self.held_states
-                pushed = sum(cd[j] * (x_next[j] - x[j]) for j in held)  # the held states' share of the next output
-                if pushed * beyond > 0.0:  # the update would wind the integrator further into saturation
-                    for j in held:
-                        x_next[j] = x[j]
-            self._x = x_next
+        u, self.saturated, self._x = tustin_update(self._m, self._x, r, theta, q, self.limit, self.anti_windup,
+                                                   self.held_states)
         return u

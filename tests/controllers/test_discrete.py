@@ -9,7 +9,7 @@ from auvmj.linear.closed_loop import close_loop
 from auvmj.linear.metrics import signal_metrics
 from auvmj.plant import PAPER_PLANT
 from controllers import CONTROLLER_IDS, make
-from controllers.discrete import DiscreteController
+from controllers.discrete import DiscreteController, tustin_update
 
 
 def _simulate(dc: DiscreteController, amplitude: float, seconds: float, dt: float, limit=None):
@@ -154,3 +154,41 @@ def test_the_whole_state_hold_of_the_old_realisation_locks_the_i_2nd_at_its_stop
     assert dc.held_states == (0, 1, 2)
     _, theta, delta = _simulate(dc, amplitude, 15.0, 1e-2)
     assert abs(delta[-1]) == pytest.approx(limit) and abs(theta[-1] - amplitude) > 0.05 * amplitude
+
+
+def test_the_one_tustin_update_gives_the_same_bits_for_plain_floats_and_arrays():
+    """tustin_update's two forms, one controller of plain floats (the loop) and N as arrays (the bank),
+    stepped side by side from the same inputs: every command, flag and state equal bit for bit."""
+    from controllers import resolve
+
+    rng = np.random.default_rng(7)
+    dcs = []
+    for c in [make(cid) for cid in CONTROLLER_IDS] + [resolve.make("tf", {"num": [2.0, 1.0], "den": [1.0, 3.0, 0.0]})]:
+        dcs += [DiscreteController(c, 1e-2, limit=0.02), DiscreteController(c, 1e-2, limit=0.02, anti_windup=False),
+                DiscreteController(c, 1e-3)]
+    order = max(dc._n for dc in dcs)
+    m = np.zeros((1 + order, order + 3, len(dcs)))
+    held = np.zeros((order, len(dcs)), dtype=bool)
+    for e, dc in enumerate(dcs):  # the bank's padded layout, built here by hand from each one's rows
+        k = dc._n
+        for i, row in enumerate(dc._m):
+            m[i, :k, e], m[i, order:, e] = row[:k], row[k:]
+        held[list(dc.held_states), e] = True
+    limit = np.array([dc.limit if dc.limit is not None else np.inf for dc in dcs])
+    anti_windup = np.array([dc.anti_windup for dc in dcs])
+    xs, x = [[0.0] * dc._n for dc in dcs], np.zeros((order, len(dcs)))
+    holds = saturations = 0
+    for k in range(400):
+        r = np.full(len(dcs), 0.03 if k > 5 else 0.0)
+        theta, q = rng.normal(0.0, 0.02, len(dcs)), rng.normal(0.0, 0.2, len(dcs))
+        u, saturated, x_next = tustin_update(m, x, r, theta, q, limit, anti_windup, held)
+        for e, dc in enumerate(dcs):
+            ue, se, xe = tustin_update(dc._m, xs[e], float(r[e]), float(theta[e]), float(q[e]), dc.limit,
+                                       dc.anti_windup, dc.held_states)
+            assert (u[e], bool(saturated[e])) == (ue, se) and x_next[: dc._n, e].tolist() == xe, (k, e)
+            assert not x_next[dc._n:, e].any()  # padding stays zero
+            holds += se and dc.anti_windup and dc._n > 0 and any(xe[j] == xs[e][j] for j in dc.held_states)
+            saturations += se
+            xs[e] = xe
+        x = x_next
+    assert saturations > 100 and holds > 20  # both branches of the law were exercised
