@@ -63,6 +63,10 @@ def test_a_step_is_given_in_one_unit():
     assert moved.reference.amplitude_rad == ROUND_TRIP_MISSES[0] and moved.reference.time_s == 1.0
     again = S.with_overrides(q, amplitude_deg=2.0)  # the flag gives degrees: the step is then in degrees
     assert again.reference.amplitude_deg == 2.0 and again.reference.amplitude_rad is None
+    # TOML holds degrees: a step in rad is written as its nearest degrees, and reads back in degrees
+    written = q.to_dict()["reference"]
+    assert written == {"kind": "step", "amplitude_deg": math.degrees(ROUND_TRIP_MISSES[0]), "time_s": 0.0}
+    assert S.loads(q.to_toml()).reference.step_rad == math.radians(math.degrees(ROUND_TRIP_MISSES[0]))
 
 
 def test_only_the_step_config_question_is_the_papers_question():
