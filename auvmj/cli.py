@@ -11,7 +11,7 @@ One error policy for every command, as exit statuses:
 - 128 + the signal when interrupted: 130 for SIGINT (Ctrl-C), 143 for SIGTERM, 129 for SIGHUP.
   SIGTERM and SIGHUP raise :class:`auvmj.errors.Interrupted` (a KeyboardInterrupt), so they unwind
   as Ctrl-C does: ``finally`` blocks run and an unfinished log is removed (see
-  :mod:`auvmj.interrupts`). 141 (SIGPIPE) when the
+  :mod:`auvmj.outputs`). 141 (SIGPIPE) when the
   reader of standard output went away (``auvmj table --json | head -1``): quietly, like Unix tools.
 - 3 a bug: one line, ``auvmj: internal error: TYPE: MESSAGE``; ``AUVMJ_DEBUG=1`` adds the traceback.
 
@@ -187,7 +187,7 @@ def _one_line(text: str) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from auvmj.interrupts import deferred, signals_unwind
+    from auvmj.outputs import deferred, signals_unwind
 
     prefix = "auvmj"
     stdout = sys.stdout = _WatchedStream(_standard_output())

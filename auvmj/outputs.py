@@ -6,6 +6,19 @@ Every file is written to its own temporary file in the target directory,
 over NAME with :func:`os.replace` only when complete: NAME is never half-written, and whoever
 finishes last wins with a complete file. The temporary file gets the permissions a plain
 ``open()`` would give (0666 less the umask), not mkstemp's 0600.
+
+Signals as exceptions, and the few places where one has to wait (so that no signal leaves a file
+behind either). Inside :func:`signals_unwind` (the CLI's whole run), SIGINT raises
+:class:`KeyboardInterrupt` as usual and SIGTERM and SIGHUP raise :class:`auvmj.errors.Interrupted` (a
+KeyboardInterrupt), so all three unwind the same way: ``finally`` blocks run and an unfinished log is
+removed.
+
+Some calls must not be interrupted half-way: the Foxglove SDK's writer calls back into Python to
+write its file, and an exception raised there (Python runs signal handlers in whatever Python code
+runs next) leaves the SDK broken (an "I/O error" in its place, or a crash), and a temporary file
+created but not yet recorded would be left behind. Inside :func:`deferred` a signal is only noted,
+and raised when the outermost deferred block is left. Outside :func:`signals_unwind` (auvmj used as
+a library) the handlers are the caller's and :func:`deferred` does nothing.
 """
 
 from __future__ import annotations
@@ -13,13 +26,14 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import signal
 import stat
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, ContextManager, TypeVar
 
-from auvmj.errors import InputError, OutputError
+from auvmj.errors import InputError, Interrupted, OutputError
 
 PARTIAL_SUFFIX = ".partial"
 # ".NAME." + 8 random characters + ".partial": what a temporary file adds to NAME.
@@ -62,8 +76,6 @@ def _probe(directory: Path, flag: str, path: Path) -> None:
     """Create and remove a file in ``directory``: the one test that catches every reason (read-only
     file systems, permissions, /proc and /sys) without guessing. Signals wait until the file is gone
     (a Ctrl-C between its creation and its removal left it behind)."""
-    from auvmj.interrupts import deferred
-
     with deferred():
         try:
             fd, probe = tempfile.mkstemp(dir=directory, prefix=".auvmj-probe-", suffix=".tmp")
@@ -200,8 +212,6 @@ def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None], *, 
     """Write a file through ``write(binary_file)`` to its own temporary file (its directory made if
     missing), then rename it to ``path``. On any error or interruption the temporary file is removed and ``path`` is untouched;
     an OSError becomes an :class:`OutputError` naming ``path`` and the cause."""
-    from auvmj.interrupts import deferred
-
     p = Path(path)
     tmp: Path | None = None
     try:
@@ -221,3 +231,68 @@ def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None], *, 
             with contextlib.suppress(OSError):
                 tmp.unlink()
     return p
+
+
+# --- signals (see the module docstring) ---------------------------------------------------------
+
+UNWIND_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
+
+T = TypeVar("T")
+
+_depth = 0  # nesting of deferred() blocks
+_pending: int | None = None  # a signal that arrived inside one
+
+
+def _raise_for(signum: int) -> None:
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
+    raise Interrupted(signum, signal.Signals(signum).name)
+
+
+def _handler(signum: int, frame) -> None:
+    global _pending
+    if _depth:
+        if _pending is None:
+            _pending = signum
+        return
+    _raise_for(signum)
+
+
+@contextlib.contextmanager
+def signals_unwind() -> Iterator[None]:
+    """While inside, SIGINT, SIGTERM and SIGHUP raise (see the module docstring); the previous
+    handlers come back on leaving (tests call the CLI in-process)."""
+    previous = {}
+    try:
+        for signum in UNWIND_SIGNALS:
+            previous[signum] = signal.signal(signum, _handler)
+    except ValueError:  # not the main thread: signals stay as they are
+        pass
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+@contextlib.contextmanager
+def deferred() -> Iterator[None]:
+    """A signal that arrives inside waits until the outermost deferred block is left, then raises."""
+    global _depth, _pending
+    _depth += 1
+    try:
+        yield
+    finally:
+        _depth -= 1
+        if _depth == 0 and _pending is not None:
+            signum, _pending = _pending, None
+            _raise_for(signum)
+
+
+def enter_held(stack: contextlib.ExitStack, make: Callable[[], ContextManager[T]]) -> T:
+    """``make()`` entered on ``stack``, signals held (:func:`deferred`) from before it is made until the
+    stack owns its exit. A writer whose constructor creates a temporary file (the run log) is then
+    always cleaned up: ``w = Writer(...)`` followed by ``with w:`` leaves a window after the
+    constructor returns in which a signal unwinds past both, and the file stays behind."""
+    with deferred():
+        return stack.enter_context(make())

@@ -1,4 +1,6 @@
-"""The identified pitch plant G(s) = b / (s^2 + a1 s + a0): stern-plane angle (rad) in, pitch (rad) out.
+"""The identified pitch plant G(s) = b / (s^2 + a1 s + a0): stern-plane angle (rad) in, pitch (rad) out;
+the number checks of its coefficients; and the controllable canonical realisation of a transfer function
+(:func:`companion`), which the controllers and the linear layer both build on.
 
 Source: Hassaan (2025), eq. 1, quoting Vahid and Javanmard (2016): b = -1.70, a1 = 10.6, a0 = 14.8.
 This module is part of the linear layer and imports no MuJoCo.
@@ -190,3 +192,37 @@ class TransferPlant:
 
 # Hassaan (2025), eq. 1.
 PAPER_PLANT = PitchPlant(b=-1.70, a1=10.6, a0=14.8)
+
+
+def companion(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Controllable canonical (A, B, C, D) of num/den (highest power first, proper): the one piece of
+    state-space algebra that both the controllers (their unity-feedback state space) and the linear
+    layer (exact step responses) need, below both of them."""
+    import numpy as np
+
+    num = np.atleast_1d(np.asarray(num, dtype=float))
+    den = np.atleast_1d(np.asarray(den, dtype=float))
+    den = np.trim_zeros(den, "f")
+    if den.size == 0:
+        raise InputError("transfer function denominator is zero")
+    num = np.trim_zeros(num, "f")
+    if num.size == 0:
+        num = np.zeros(1)
+    n = den.size - 1
+    if num.size - 1 > n:
+        raise InputError(
+            f"transfer function is improper (numerator degree {num.size - 1} > denominator degree {n})"
+        )
+    num = num / den[0]
+    den = den / den[0]
+    num = np.concatenate([np.zeros(n + 1 - num.size), num])
+    d = float(num[0])
+    if n == 0:
+        return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), d
+    a = np.zeros((n, n))
+    a[0, :] = -den[1:]
+    a[1:, :-1] = np.eye(n - 1)
+    b = np.zeros((n, 1))
+    b[0, 0] = 1.0
+    c = (num[1:] - d * den[1:]).reshape(1, n)
+    return a, b, c, d

@@ -82,7 +82,7 @@ def unity_feedback_state_space(num, den) -> StateSpace:
     own dynamics (holding a whole companion-form state froze an I-second-order compensator's command
     at the stop). Otherwise the controllable canonical form of C.
     """
-    from auvmj.realisation import companion
+    from auvmj.plant import companion
 
     num = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f")
     den = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")

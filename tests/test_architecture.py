@@ -12,28 +12,26 @@ ROOT = Path(__file__).resolve().parents[1]
 
 BASE = {"errors"}
 ALLOWED: dict[str, set[str]] = {
-    "errors": set(), "defaults": BASE, "paper": BASE, "report": BASE, "realisation": BASE,
-    "inputs": BASE, "interrupts": BASE, "plant": BASE,
-    "outputs": {"errors", "interrupts"},
-    "controllers": {"errors", "inputs", "plant", "realisation"},
+    "errors": set(), "defaults": BASE, "report": BASE, "inputs": BASE, "plant": BASE, "outputs": BASE,
+    "controllers": {"errors", "inputs", "plant"},
     "scenario": {"errors", "inputs", "controllers"},
-    "linear": {"errors", "plant", "realisation", "report", "paper", "outputs", "controllers"},
+    "linear": {"errors", "plant", "report", "outputs", "controllers"},
     "vehicle": {"errors", "inputs", "plant", "scenario"},
-    "runlog": {"errors", "inputs", "interrupts", "outputs", "plant"},
-    "sim": {"errors", "interrupts", "plant", "controllers", "scenario", "linear", "vehicle", "runlog"},
+    "runlog": {"errors", "inputs", "outputs", "plant"},
+    "sim": {"errors", "outputs", "plant", "controllers", "scenario", "linear", "vehicle", "runlog"},
 }
-_BELOW_STUDIES = {"errors", "defaults", "paper", "report", "realisation", "inputs", "interrupts", "plant", "outputs",
-                  "controllers", "scenario", "linear", "vehicle", "runlog", "sim"}
+_BELOW_STUDIES = {"errors", "defaults", "report", "inputs", "plant", "outputs", "controllers", "scenario", "linear",
+                  "vehicle", "runlog", "sim"}
 ALLOWED["campaign"] = set(_BELOW_STUDIES)
 ALLOWED["gym"] = {"errors", "inputs", "scenario", "sim"}
 ALLOWED["studies"] = _BELOW_STUDIES | {"campaign"}
 ALLOWED["commands"] = _BELOW_STUDIES | {"campaign", "gym", "studies"}
 ALLOWED["completion"] = {"errors", "controllers"}
-ALLOWED["cli"] = {"commands", "completion", "errors", "interrupts", "outputs"}
+ALLOWED["cli"] = {"commands", "completion", "errors", "outputs"}
 ALLOWED["__main__"] = {"cli"}
 # Units whose modules must not import MuJoCo or dm_control (the linear layer is fast to test on its own;
 # controllers see observations, never the physics).
-NO_PHYSICS = {"plant", "realisation", "linear", "controllers", "scenario"}
+NO_PHYSICS = {"plant", "linear", "controllers", "scenario"}
 PHYSICS_PACKAGES = {"mujoco", "dm_control"}
 
 
@@ -96,6 +94,8 @@ def test_imports_run_down_the_table():
     graph = _graph()
     for src, targets in sorted(graph.items()):
         print(src, "->", ", ".join(sorted(targets)))
+    units = {_unit(m) for _, m, _ in _sources()} - {None}
+    print(f"{len(units)} units, {sum(len(t) for t in graph.values())} import arrows between them")
     broken = [f"{src} -> {dst} ({', '.join(sorted(files))})"
               for src, targets in graph.items() for dst, files in targets.items()
               if dst not in ALLOWED.get(src, set())]

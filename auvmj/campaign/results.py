@@ -210,7 +210,7 @@ class ResultsDir:
         into place: until the rename nothing is at ``DIR``, and a failure removes the temporary one. An
         existing empty ``DIR`` (``--out .``) is filled in place instead, the manifest last, and emptied
         again on a failure."""
-        from auvmj.interrupts import deferred
+        from auvmj.outputs import deferred
 
         files = ((BASE_FILE, base_toml(campaign)), (SPEC_FILE, spec_toml(campaign)),
                  (MANIFEST, json.dumps({"name": campaign.name, "fingerprint": campaign.fingerprint,

@@ -97,8 +97,7 @@ def run(args: argparse.Namespace) -> int:
     import mujoco
 
     from auvmj.errors import AuvmjWarning, InputError, PhysicsError
-    from auvmj.interrupts import deferred
-    from auvmj.outputs import check_output_file, output_error, temporary_file
+    from auvmj.outputs import check_output_file, deferred, output_error, temporary_file
     from auvmj.plant import require_finite
     from auvmj.vehicle.calibration import DEFAULT_TIMESTEP_S, TermError, build_model, follower_max_timestep_s
     from auvmj.vehicle.linearise import compare_with_plant

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-from auvmj.realisation import companion
+from auvmj.plant import companion
 
 
 def step_samples(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray | float, dt: float, n: int) -> np.ndarray:

@@ -1,6 +1,6 @@
 """Table 1 of the paper recomputed: the plant and the five controllers, each figure beside the paper's.
 
-Every figure here is computed from the model; :mod:`auvmj.paper` supplies only the printed values
+Every figure here is computed from the model; :mod:`auvmj.linear.paper` supplies only the printed values
 they are compared with. Where a figure does not match at the paper's printed precision, the code
 looks for a reason it can establish: a coarse time grid that reproduces the printed value, the
 settling band the printed settling time corresponds to, gains that break the paper's own tuning
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from auvmj import paper
+from auvmj.linear import paper
 from auvmj.linear.closed_loop import close_loop
 from auvmj.linear.feedback import positive_feedback_note
 from auvmj.linear.metrics import StepMetrics, default_window, format_poles, lti_metrics

@@ -38,8 +38,7 @@ from scipy.optimize import differential_evolution
 from auvmj.errors import InputError
 from auvmj.linear.closed_loop import characteristic_polynomial
 from auvmj.linear.response import step_samples
-from auvmj.plant import PitchPlant, require_finite
-from auvmj.realisation import companion
+from auvmj.plant import PitchPlant, companion, require_finite
 from controllers import REGISTRY, Controller
 
 ITAE_WINDOW_S = 10.0  # s, several settling times of every design in the paper

@@ -24,8 +24,7 @@ from scipy.linalg import expm
 
 from auvmj.errors import InputError
 from auvmj.linear.metrics import StepMetrics, signal_metrics
-from auvmj.plant import TransferPlant
-from auvmj.realisation import companion
+from auvmj.plant import TransferPlant, companion
 
 
 def continuous_plant(plant: TransferPlant, servo_time_constant_s: float = 0.0):

@@ -17,8 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from auvmj.errors import InputError, OutputError
-from auvmj.interrupts import deferred
-from auvmj.outputs import check_output_file, output_error, temporary_file
+from auvmj.outputs import check_output_file, deferred, output_error, temporary_file
 from auvmj.runlog.encode import encode_states, encode_transforms, scene_update
 from auvmj.runlog.format import (
     DEFAULT_BLOCK_STEPS,
@@ -343,7 +342,7 @@ class RunLogWriter(RunMessages):
         options = MCAPWriteOptions(compression=MCAPCompression.Lz4, compression_threads=0)
         versions = software_versions()
         try:
-            with deferred():  # SDK calls write through Python (see auvmj.interrupts)
+            with deferred():  # SDK calls write through Python (see auvmj.outputs)
                 try:
                     fd, self._partial = temporary_file(self.path)
                 except OSError as exc:

@@ -21,7 +21,6 @@ import mujoco
 import numpy as np
 
 from auvmj.errors import AuvmjWarning, Field, InputError, UnstableDesignError
-from auvmj.interrupts import enter_held
 from auvmj.linear.closed_loop import loop_stability
 from auvmj.linear.metrics import (
     SETTLING_BAND,
@@ -32,6 +31,7 @@ from auvmj.linear.metrics import (
     signal_metrics,
     tracking_metrics,
 )
+from auvmj.outputs import enter_held
 from auvmj.runlog.format import LogGeometry
 from auvmj.runlog.write import RunLogWriter, RunMessages, check_log_path
 from auvmj.sim.environment import (

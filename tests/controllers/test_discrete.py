@@ -144,7 +144,7 @@ def test_the_whole_state_hold_of_the_old_realisation_locks_the_i_2nd_at_its_stop
     class Companion(type(make("i_2nd"))):
         def state_space(self):
             ss = super().state_space()
-            from auvmj.realisation import companion
+            from auvmj.plant import companion
 
             a, b, c, d = companion(*self.error_law())
             return StateSpace(a=a, b=np.hstack([b, -b, 0 * b]), c=c, d=np.array([[d, -d, 0.0]]))

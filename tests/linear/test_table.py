@@ -5,8 +5,8 @@ import math
 
 import pytest
 
-from auvmj import paper
 from auvmj.cli import main
+from auvmj.linear import paper
 from auvmj.linear.table import build_table
 from auvmj.plant import PAPER_PLANT
 
