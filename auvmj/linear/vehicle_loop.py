@@ -4,7 +4,7 @@ trim), behind the servo's first-order lag, under a zero-order hold, with the con
 control rate (linear layer: no MuJoCo).
 
 What :mod:`auvmj.linear.sampled` and :mod:`auvmj.linear.loop` do for the paper's b / (s^2 + a1 s + a0),
-generalised: the plant's controllable canonical realisation (:func:`auvmj.realisation.companion`), the servo
+generalised: the plant's controllable canonical realisation (:func:`auvmj.plant.companion`), the servo
 lag 1/(tau s + 1) ahead of it as one more state, and the exact one-sample map of that continuous system under
 a held command, exp([[A, B], [0, 0]] h). The controller sees what the vehicle's sensors give it at a
 control instant: the pitch theta = C x and the pitch rate q = C A x + C B s, where s is the plane's angle
