@@ -86,13 +86,14 @@ def _metric_values(metrics: dict[str, Any]) -> dict[str, Any]:
 
 def batch_rows(campaign: Campaign, episodes: Iterable[int], threads: int = 1) -> list[dict[str, Any]]:
     """The rows of ``episodes``: the linear controllers' together on the batched engine
-    (auvmj.sim.batch), a Python law's one at a time in the dm_control loop."""
-    from auvmj.sim.batch import run_batch
+    (auvmj.sim.batch), a Python law's (and depth keeping's, waves through the flow's) one at a time in the
+    dm_control loop."""
+    from auvmj.sim.batch import loop_only, run_batch
     from auvmj.sim.setup import episode_config
 
     rows: dict[int, dict[str, Any]] = {}
     runnable = []  # (episode, config, model)
-    laws = []  # (episode, config, model) of Python laws
+    laws = []  # (episode, config, model) of Python laws and what else only the loop runs
     for e in episodes:
         d = campaign.draw(e)
         row: dict[str, Any] = {"episode": e, "controller": d.controller, "seed": d.seed, **d.values,
@@ -105,8 +106,8 @@ def batch_rows(campaign: Campaign, episodes: Iterable[int], threads: int = 1) ->
             row["step_rad"] = config.amplitude_rad  # the step the metrics are relative to
             row["linear_stable"] = _linear_stable(config.controller, model)
             # campaigns never refuse an unstable loop: it is run, and recorded as what the hull did
-            # the batched engine takes linear controllers on a vehicle it steps (not one trimmed off zero)
-            (runnable if config.controller.linear and getattr(model, "batchable", True) else laws).append(
+            # the batched engine takes linear controllers (but not what only the loop runs: batch.loop_only)
+            (runnable if config.controller.linear and loop_only(config, model) is None else laws).append(
                 (e, dataclasses.replace(config, allow_unstable=True), model))
         except Exception as exc:  # noqa: BLE001 - ours or the user's controller's (_episode_error)
             row["message"] = _episode_error(exc, campaign, d.controller)

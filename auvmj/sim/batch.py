@@ -21,6 +21,10 @@ How one batch runs (:func:`run_batch`):
   short numpy updates take turns on the GIL. (Rollout's own thread pool, one pool call per control
   period for the whole group, synchronises every thread at every period and cost 1.3x to 1.6x the
   open-loop rollout on 2 threads: ``benchmarks/bench_batch.py`` measures both.)
+- From the trim, as the loop: each episode starts from its model's ``trim`` keyframe with the
+  keyframe's controls, held in every chunk (a propeller's trim thrust); pitch and plane are measured
+  from the keyframe's angles and the command is sent about the plane's (:func:`trim_angles`, both 0
+  for the paper's vehicle, which trims level), so REMUS 100's trajectories are the loop's bit for bit.
 - One rollout call per control period of ``substeps`` physics steps, from the
   full physics state (``mjSTATE_FULLPHYSICS``: time, qpos, qvel, act, ...) each episode ended the
   previous period with, under the command held over the period. Between calls, one vectorised
@@ -71,6 +75,7 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+from mujoco import batch as mj_batch
 from mujoco import rollout as mj_rollout
 
 from auvmj.errors import AuvmjError, InputError, PhysicsError
@@ -84,6 +89,7 @@ from auvmj.sim.physics import (
     HINGE_JOINT,
     PITCH_JOINT,
     RECORD_FIELDS,
+    TRIM_KEYFRAME,
 )
 from auvmj.sim.sensors import sensor_law
 from auvmj.sim.setup import EpisodeConfig, conditions, model_for
@@ -103,10 +109,15 @@ REFERENCE_EPS = 1e-12
 # the module docstring); False, one rollout thread pool steps every episode at every control period
 # (the earlier design, kept so that benchmarks/bench_batch.py can measure the two side by side).
 SPLIT_ACROSS_THREADS = True
+# What steps the physics: "rollout" (mujoco.rollout, the state carried from call to call by the engine,
+# threads as SPLIT_ACROSS_THREADS says) or "batch" (mujoco.batch.Batch, MuJoCo 4.2: the batch keeps the
+# states and steps them on its own pool). benchmarks/bench_batch.py measures the two side by side.
+PHYSICS = "rollout"
 
 # A hook that writes per-episode extra controls into a control chunk before each rollout call:
 # ``exogenous(indices, k, chunk)`` with the episodes' indices in the batch (N,), the control step k
-# and the chunk (N, substeps, nu), whose stern-plane column already holds the commands.
+# and the chunk (N, substeps, nu), whose stern-plane column already holds the commands (rad from the
+# trim angle: the engine adds the trim after the hook, as the loop adds it to what its hook returns).
 Exogenous = Callable[[np.ndarray, int, np.ndarray], None]
 
 
@@ -181,6 +192,26 @@ def _compile(model) -> mujoco.MjModel:
     return m
 
 
+def loop_only(config: EpisodeConfig, model) -> str | None:
+    """What of episode ``config`` on ``model`` only the dm_control loop runs (a phrase naming it), or None.
+
+    Depth keeping: its outer loop reads the depth sensor at every control period, which the engine's
+    models do not compute (their sensor stage is off). Waves through the flow: the water's velocity
+    (``opt.wind``) changes every physics step, and the loop's split step (``mj_step2``, ``mj_step1``)
+    computes a step's fluid force with the previous step's wind and its derivative with the current
+    one, which one ``mj_step`` per step cannot reproduce bit for bit. The engines route these to the loop
+    (:func:`auvmj.sim.engines.run_episodes`, campaigns); :func:`run_batch` refuses them."""
+    s = config.scenario
+    if s is None:
+        return None
+    if s.reference.is_depth:
+        return "depth keeping ([reference] quantity = \"depth\")"
+    if (getattr(model, "waves_through_flow", False) and s.disturbance.active
+            and s.disturbance.waves_significant_height_m):
+        return f"waves through the flow (vehicle {s.vehicle!r} in a sea state)"
+    return None
+
+
 def _check_config(i: int, config: EpisodeConfig) -> None:
     from controllers import Controller
 
@@ -215,9 +246,9 @@ def _prepare(configs: Sequence[EpisodeConfig], models) -> list[_Prepared]:
             model = default_models[key]
         elif model.mode != config.mode:
             raise InputError(f"episode {i} is in {config.mode} mode but its model was built for {model.mode} mode")
-        if not getattr(model, "batchable", True):
-            raise InputError(f"episode {i}: the batched engine does not step vehicle {model.name!r} (trimmed off zero "
-                             "pitch and plane angle): run it with engine = 'loop'")
+        why = loop_only(config, model)
+        if why is not None:
+            raise InputError(f"episode {i}: the batched engine does not run {why}: run it with engine = 'loop'")
         if id(model) not in compiled:
             compiled[id(model)] = _compile(model)
         m = compiled[id(model)]
@@ -243,8 +274,49 @@ def _prepare(configs: Sequence[EpisodeConfig], models) -> list[_Prepared]:
     return out
 
 
-class _RolloutPhysics:
-    """The physics of one sub-batch: a state per episode, advanced one control chunk per call.
+class _Starts:
+    """Where the episodes of a sub-batch start and what they are measured from, as the loop's reset.
+
+    Per episode: the full-physics state at the trim keyframe (with a scenario's [initial] pitch and
+    rate), the keyframe's pitch and plane angles (rad; 0 for the paper's vehicle, which trims level) and
+    its controls (the plane at its trim angle, a propeller at its trim thrust), held in every chunk."""
+
+    def __init__(self, models: list[mujoco.MjModel], substeps: int, initial: list | None) -> None:
+        m = models[0]
+        self.substeps = substeps
+        self.nstate = mujoco.mj_stateSize(m, FULL_PHYSICS)
+        self.initial = np.empty((len(models), self.nstate))
+        self.trim_pitch, self.trim_plane = np.zeros(len(models)), np.zeros(len(models))
+        self.trim_ctrl = np.zeros((len(models), m.nu))
+        data, trim = mujoco.MjData(m), {}
+        idx = _state_index(m)
+        for e, me in enumerate(models):  # the loop's reset, once per distinct model
+            if id(me) not in trim:
+                reset_to_trim(me, data)
+                state = np.empty(self.nstate)
+                mujoco.mj_getState(me, data, state, FULL_PHYSICS)
+                trim[id(me)] = (state, data.ctrl.copy(), *trim_angles(me))
+            state, ctrl, self.trim_pitch[e], self.trim_plane[e] = trim[id(me)]
+            self.initial[e], self.trim_ctrl[e] = state, ctrl
+            init = None if initial is None else initial[e]
+            if init is not None and (init.pitch_deg or init.rate_deg_s):  # a scenario's [initial], as the task
+                pitch = math.radians(init.pitch_deg)
+                tp = float(self.trim_pitch[e])
+                self.initial[e, idx["theta"]] = tp + pitch if tp else pitch
+                self.initial[e, idx["q"]] = math.radians(init.rate_deg_s)
+        # any vehicle trimmed off zero: its pitch and plane are measured from the trim, its command sent about it
+        self.trimmed = bool(self.trim_pitch.any() or self.trim_plane.any())
+
+    def _keep(self, keep: np.ndarray) -> None:
+        self.trim_pitch, self.trim_plane, self.trim_ctrl = self.trim_pitch[keep], self.trim_plane[keep], self.trim_ctrl[keep]
+
+    def _buffers(self, n: int) -> None:
+        self.state = np.empty((n, self.substeps, self.nstate))
+        self.control = np.ascontiguousarray(np.repeat(self.trim_ctrl[:, None, :], self.substeps, axis=1))
+
+
+class _RolloutPhysics(_Starts):
+    """The physics of one sub-batch on ``mujoco.rollout``: a state per episode, carried from call to call.
 
     Every array handed to rollout is exactly shaped and contiguous (``skip_checks=True`` requires it
     and saves the wrapper's checks on every call); the buffers are allocated once and rebuilt only
@@ -253,38 +325,23 @@ class _RolloutPhysics:
 
     def __init__(self, pool: mj_rollout.Rollout, models: list[mujoco.MjModel], threads: int, substeps: int,
                  initial: list | None = None):
-        m = models[0]
-        self.pool, self.threads, self.substeps = pool, max(1, threads), substeps
-        self.datas = [mujoco.MjData(m) for _ in range(self.threads)]
-        self.nstate = mujoco.mj_stateSize(m, FULL_PHYSICS)
-        self.initial = np.empty((len(models), self.nstate))
-        data, trim = mujoco.MjData(m), {}
-        idx = _state_index(m)
-        for e, me in enumerate(models):  # the loop's reset, once per distinct model
-            if id(me) not in trim:
-                reset_to_trim(me, data)
-                trim[id(me)] = np.empty(self.nstate)
-                mujoco.mj_getState(me, data, trim[id(me)], FULL_PHYSICS)
-            self.initial[e] = trim[id(me)]
-            init = None if initial is None else initial[e]
-            if init is not None and (init.pitch_deg or init.rate_deg_s):  # a scenario's [initial], as the task
-                self.initial[e, idx["theta"]] = math.radians(init.pitch_deg)
-                self.initial[e, idx["q"]] = math.radians(init.rate_deg_s)
+        super().__init__(models, substeps, initial)
+        self.pool, self.threads = pool, max(1, threads)
+        self.datas = [mujoco.MjData(models[0]) for _ in range(self.threads)]
         self._allocate(models, self.initial.copy())
 
     def _allocate(self, models: list[mujoco.MjModel], state0: np.ndarray) -> None:
-        n, m = len(models), models[0]
         self.models = models
         self.state0 = np.ascontiguousarray(state0)
         self.previous = np.empty_like(self.state0)  # the state0 of the last call (double-buffered)
-        self.state = np.empty((n, self.substeps, self.nstate))
-        self.control = np.zeros((n, self.substeps, m.nu))
+        self._buffers(len(models))
         # rollout's own chunking (n / (10 threads) episodes per job): on a shared machine the small jobs
         # keep both threads busy when one is descheduled; one job per thread measured no faster here.
         self.chunk_size = None
 
     def select(self, keep: np.ndarray) -> None:
         """Keep only the episodes where the boolean array ``keep`` is true."""
+        self._keep(keep)
         self._allocate([m for m, k in zip(self.models, keep) if k], self.state0[keep])
 
     def step(self) -> None:
@@ -294,6 +351,58 @@ class _RolloutPhysics:
                           chunk_size=self.chunk_size)
         np.copyto(self.previous, self.state[:, -1, :])
         self.state0, self.previous = self.previous, self.state0
+
+
+class _BatchPhysics(_Starts):
+    """The physics of one sub-batch on ``mujoco.batch.Batch`` (MuJoCo 4.2): the batch keeps each
+    episode's whole integration state (warm start included) between calls, and steps them on its own
+    thread pool. One batch per sub-batch: its episodes' models share one structure (the group key), each
+    episode on its own model where they differ (``set_models``)."""
+
+    def __init__(self, models: list[mujoco.MjModel], threads: int, substeps: int, initial: list | None = None):
+        super().__init__(models, substeps, initial)
+        m = models[0]
+        self.batch = mj_batch.Batch(m, nsim=len(models), nthread=max(1, threads))
+        if any(me is not m for me in models):
+            self.batch.set_models(models)
+        keys = [mujoco.mj_name2id(me, mujoco.mjtObj.mjOBJ_KEY, TRIM_KEYFRAME) for me in models]
+        # the loop's reset: the trim keyframe (or the defaults, no command), no stage computed (mj_step does)
+        self.batch.reset(keyframe=np.array(keys), stage=int(mujoco.mjtStage.mjSTAGE_NONE))
+        if any(k < 0 for k in keys):
+            self.batch.bind("ctrl")[np.array(keys) < 0] = 0.0
+        idx = _state_index(m)
+        qpos, qvel = self.batch.bind("qpos"), self.batch.bind("qvel")
+        qpos[:, idx["theta"] - 1] = self.initial[:, idx["theta"]]  # a scenario's [initial] pitch and rate
+        qvel[:, idx["q"] - 1 - m.nq] = self.initial[:, idx["q"]]
+        self.ids: np.ndarray | None = None  # the live episodes' simulations; None: all of them
+        self.state0 = self.initial.copy()
+        self.previous = self.state0
+        self._buffers(len(models))
+
+    def select(self, keep: np.ndarray) -> None:
+        """Keep only the episodes where the boolean array ``keep`` is true."""
+        self._keep(keep)
+        live = np.arange(self.batch.nsim) if self.ids is None else self.ids
+        self.ids = np.ascontiguousarray(live[keep], dtype=np.int32)
+        self.state0 = self.state0[keep]
+        self._buffers(self.ids.size)
+
+    def step(self) -> None:
+        """Advance every live episode ``substeps`` steps under ``control``; ``state`` gets the states after each."""
+        self.previous = self.state0
+        self.batch.rollout(self.substeps, self.control, control_spec=CONTROL_SPEC, record=(FULL_PHYSICS,),
+                           ids=self.ids, out={FULL_PHYSICS: self.state})
+        self.state0 = self.state[:, -1, :].copy()
+
+
+def trim_angles(m: mujoco.MjModel) -> tuple[float, float]:
+    """The trim keyframe's pitch and stern-plane angles (rad), as :class:`~auvmj.sim.physics.PitchPhysics`
+    reads them: the zeros the loop measures pitch and plane from (0, 0 without a keyframe)."""
+    key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, TRIM_KEYFRAME)
+    if key < 0:
+        return 0.0, 0.0
+    idx = _state_index(m)
+    return float(m.key_qpos[key, idx["theta"] - 1]), float(m.key_qpos[key, idx["delta"] - 1])
 
 
 def _state_index(m: mujoco.MjModel) -> dict[str, int]:
@@ -369,8 +478,10 @@ def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, 
 
     Episodes that end (their duration) or diverge leave the batch at once, so the rest step alone."""
     n_ep, n, dt = len(eps), eps[0].substeps, eps[0].timestep
-    physics = _RolloutPhysics(pool, [e.mj_model for e in eps], threads, n,
-                              initial=[e.task.initial if e.task is not None else None for e in eps])
+    starts = [e.task.initial if e.task is not None else None for e in eps]
+    models = [e.mj_model for e in eps]
+    physics = (_BatchPhysics(models, threads, n, initial=starts) if pool is None
+               else _RolloutPhysics(pool, models, threads, n, initial=starts))
     idx = _state_index(eps[0].mj_model)
     act = mujoco.mj_name2id(eps[0].mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, ACTUATOR)
     lengths = np.array([e.control_steps for e in eps])
@@ -385,8 +496,11 @@ def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, 
     # Recorded time-major (step, episode): each period writes contiguous rows, not one value per episode
     # scattered across memory; each episode's column is copied out once at the end.
     signals = {name: np.zeros((k_max * n + 1, n_ep)) for name in record}
+    trimmed = physics.trimmed
+    # per recorded field, what it is measured from (the loop's zeros: the trim's pitch and plane angles)
+    zero = {"theta": physics.trim_pitch, "delta": physics.trim_plane, "q": np.zeros(n_ep)}
     for name in record:
-        signals[name][0] = physics.initial[:, idx[name]]
+        signals[name][0] = physics.initial[:, idx[name]] - zero[name] if trimmed else physics.initial[:, idx[name]]
     commands = np.zeros((k_max, n_ep))
     saturated = np.zeros(n_ep, dtype=bool)
     errors: dict[int, PhysicsError] = {}
@@ -402,12 +516,16 @@ def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, 
         if stop is not None and stop.is_set():
             raise _Stopped
         state0 = physics.state0
+        theta = state0[:, i_theta]
+        if trimmed:  # as PitchPhysics.pitch(): from the trim where there is one
+            tp = physics.trim_pitch
+            theta = np.where(tp != 0.0, theta - tp, theta)
         if conditions is None:
             t = times[k * n]
             reference = np.where(t >= switch_at, amplitude, 0.0)
-            u = bank.step(reference, state0[:, i_theta], state0[:, i_q])
+            u = bank.step(reference, theta, state0[:, i_q])
         else:
-            theta_m, q_m = conditions.measure(k, positions, state0[:, i_theta], state0[:, i_q])
+            theta_m, q_m = conditions.measure(k, positions, theta, state0[:, i_q])
             u = bank.step(conditions.reference[k, positions], theta_m, q_m)
         saturated[live] |= bank.saturated
         commands[k, live] = u
@@ -416,11 +534,17 @@ def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, 
             physics.control[:, :, dist] = conditions.moments[k * n : (k + 1) * n, positions].T
         if exogenous is not None:
             exogenous(indices, k, physics.control)
+        if trimmed:  # the command about the trim angle, as PitchPhysics.command_stern_plane
+            column, tq = physics.control[:, :, act], physics.trim_plane[:, None]
+            physics.control[:, :, act] = np.where(tq != 0.0, column + tq, column)
         physics.step()
         chunk = physics.state
         span = slice(k * n + 1, (k + 1) * n + 1)
         for name, col in cols.items():
-            signals[name][span, live] = chunk[:, :, col].T
+            if trimmed and name != "q":
+                signals[name][span, live] = chunk[:, :, col].T - zero[name][positions]
+            else:
+                signals[name][span, live] = chunk[:, :, col].T
         end = physics.state0
         # A non-finite value stays non-finite or makes MuJoCo reset the data (seen in the time), so the
         # end state's sum and the times of every step suffice; the command is checked on its own.
@@ -536,7 +660,7 @@ def run_batch(
         per_episode = 8 * steps * len(record) + 8 * steps // eps[0].substeps
         size = max(1, max_batch_bytes // per_episode)
         plan += [eps[i:i + size] for i in range(0, len(eps), size)]
-    split = SPLIT_ACROSS_THREADS and threads > 1
+    split = PHYSICS == "rollout" and SPLIT_ACROSS_THREADS and threads > 1
     if split:  # each sub-batch in `threads` parts of about equal size, run side by side
         plan = [part for sub in plan for part in _split(sub, threads)]
     total = sum(max(e.control_steps for e in sub) for sub in plan)
@@ -554,7 +678,12 @@ def run_batch(
 
     episodes: dict[int, Episode] = {}
     errors: dict[int, PhysicsError] = {}
-    if not split:
+    if PHYSICS == "batch":
+        for sub in plan:
+            got, failed = _run_sub_batch(None, sub, threads, record, keep_signals, exogenous, tick, stop)
+            episodes.update(got)
+            errors.update(failed)
+    elif not split:
         with mj_rollout.Rollout(nthread=threads if threads > 1 else 0) as pool:
             for sub in plan:
                 got, failed = _run_sub_batch(pool, sub, threads, record, keep_signals, exogenous, tick, stop)

@@ -8,9 +8,10 @@ recorded signals (:func:`~auvmj.sim.episode.write_episode_log`), both atomically
 raises the :class:`~auvmj.errors.PhysicsError` naming it (the batch completes the others first).
 The engine is chosen at the edge (the commands' ``--engine``); nothing below reads flags.
 
-The batched engine steps linear laws only: on it, the episodes of a Python law
-(:class:`controllers.PythonController`) run in the dm_control loop after the batch, one at a time,
-as a campaign runs them (:mod:`auvmj.campaign.execute`).
+The batched engine steps linear laws on any vehicle, from its trim as the loop does: on it, the
+episodes of a Python law (:class:`controllers.PythonController`), of depth keeping and of waves
+through the flow (:func:`auvmj.sim.batch.loop_only`) run in the dm_control loop after the batch, one
+at a time, as a campaign runs them (:mod:`auvmj.campaign.execute`).
 """
 
 from __future__ import annotations
@@ -59,10 +60,10 @@ def run_episodes(
             if progress is not None:
                 progress((i + 1) / len(configs))
         return out
-    from auvmj.sim.batch import run_batch
+    from auvmj.sim.batch import loop_only, run_batch
 
-    # a Python law, or a vehicle the batched engine does not step yet (one trimmed off zero), runs in the loop
-    runs_batched = [config.controller.linear and getattr(model, "batchable", True)
+    # a Python law, depth keeping or waves through the flow (batch.loop_only) runs in the loop
+    runs_batched = [config.controller.linear and loop_only(config, model) is None
                     for config, model in zip(configs, models)]
     batched = [i for i, ok in enumerate(runs_batched) if ok]
     laws = [i for i, ok in enumerate(runs_batched) if not ok]

@@ -110,7 +110,7 @@ class Recorder:
 
     def close(self, physics: PitchPhysics) -> None:
         """Add the state at the end of the last control step (no history holds it yet)."""
-        last = float(self.ctrl[self.count - 1]) - self.trim_plane if self.count else 0.0
+        last = float(self.ctrl[self.count - 1]) if self.count else 0.0
         self._final = (physics.data.time, physics.pitch(), physics.pitch_rate(), physics.stern_plane_angle(), last)
 
     def view(self) -> dict[str, np.ndarray]:
@@ -130,7 +130,6 @@ class Recorder:
             out["theta"][: n * count] -= self.trim_pitch
         if self.trim_plane:
             out["delta"][: n * count] -= self.trim_plane
-            out["delta_cmd"][: n * count] -= self.trim_plane
         if self._final is not None:  # already measured from the trim
             for name, value in zip(RECORD_FIELDS, self._final):
                 out[name][-1] = value
@@ -161,6 +160,7 @@ class PitchPhysics(dm_mujoco.Physics):
             name: int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, name)]) for name in SENSORS
         }
         self.recorder: Recorder | None = None
+        self._command = 0.0  # the stern-plane command from the trim (rad) last sent: 0 at the trim
         # The trim keyframe's pitch and plane angles (rad): the loop measures pitch and plane from them and
         # commands the plane about its trim angle (both 0 for the paper's vehicle, which trims level; a
         # vehicle at speed trims nose up with the plane off zero).
@@ -219,12 +219,12 @@ class PitchPhysics(dm_mujoco.Physics):
         return math.atan2(-float(v[self._velocity_adr + 2]), float(v[self._velocity_adr]))
 
     def stern_plane_command(self) -> float:
-        """Commanded stern-plane deflection (rad) from its trim angle, as written to the actuator."""
-        u = float(self.data.ctrl[self._actuator])
-        return u - self.trim_plane if self.trim_plane else u
+        """Commanded stern-plane deflection (rad) from its trim angle: the last command sent, exactly."""
+        return self._command if self.trim_plane else float(self.data.ctrl[self._actuator])
 
     def command_stern_plane(self, u: float) -> None:
         """Write the command ``u`` (rad from the trim angle) to the stern-plane actuator."""
+        self._command = u
         self.data.ctrl[self._actuator] = u + self.trim_plane if self.trim_plane else u
 
     def step(self, nstep: int = 1) -> None:
@@ -239,7 +239,8 @@ class PitchPhysics(dm_mujoco.Physics):
                 raise PhysicsError(f"recorder sized for {rec.substeps} physics steps per control step, got {nstep}")
             if rec.count >= rec.ctrl.size:
                 raise PhysicsError("recorder full: the episode ran longer than it was sized for")
-            rec.ctrl[rec.count] = d.ctrl[self._actuator]
+            # the command as the controller gave it (from the trim), not re-derived from the actuator's ctrl
+            rec.ctrl[rec.count] = self._command if self.trim_plane else d.ctrl[self._actuator]
         # the state before the steps, for the message if MuJoCo resets it (formatted only then: a string
         # per step costs several mj_steps)
         t0, before = d.time, self._state()

@@ -188,8 +188,6 @@ def measure_loop(controllers: Sequence, mode: str, model, omegas: Sequence[np.nd
             plan.append((skip, fit))
             w_all.append(w)
     w_arr = np.array(w_all)
-    if not getattr(model, "batchable", True):  # a vehicle of its own: the loop engine, one frequency at a time
-        return _measure_in_loop(controllers, model, omegas, configs, plan, n, period, amplitude_rad)
     act = mujoco.mj_name2id(mujoco.MjModel.from_xml_string(model.xml), mujoco.mjtObj.mjOBJ_ACTUATOR, ACTUATOR)
 
     def inject(indices: np.ndarray, k: int, chunk: np.ndarray) -> None:
@@ -197,7 +195,8 @@ def measure_loop(controllers: Sequence, mode: str, model, omegas: Sequence[np.nd
 
     result = run_batch(configs, models=model, threads=threads, record=("theta",), exogenous=inject)
     result.raise_for_errors()
-    rate_step = (model.params.servo_rate_limit_rad_s if mode == "realistic"
+    own = getattr(model, "name", None) is not None  # a vehicle of auvmj.vehicle.registry: its servo is the vehicle's
+    rate_step = (model.params.servo_rate_limit_rad_s if mode == "realistic" and not own
                  else model.vehicle.servo.rate_limit_rad_s) * dt
     out, e = [], 0
     for c, ws in zip(controllers, omegas):
@@ -211,37 +210,6 @@ def measure_loop(controllers: Sequence, mode: str, model, omegas: Sequence[np.nd
             max_u = max(max_u, float(np.abs(u).max()))
             uw, ucw = single_bin(u[skip:], w, period), single_bin(uc[skip:], w, period)
             resp.append(-ucw / uw)
-            e += 1
-        out.append(Measurement(np.asarray(ws), np.array(resp), amplitude_rad, max_change, rate_step, max_u,
-                               model.deflection_limit_rad))
-    return out
-
-
-def _measure_in_loop(controllers, model, omegas, configs, plan, n: int, period: float,
-                     amplitude_rad: float) -> list[Measurement]:
-    """:func:`measure_loop` on the loop engine (a vehicle the batched engine does not step): the same sine
-    added to the controller's output at every control step (:meth:`~auvmj.sim.episode.EpisodeRunner.run`'s
-    ``exogenous``), the same fit; the controller's outputs are taken where they are made."""
-    from auvmj.sim.episode import run_episode
-
-    rate_step = model.vehicle.servo.rate_limit_rad_s * model.timestep
-    out, e = [], 0
-    for ws in omegas:
-        resp, max_change, max_u = [], 0.0, 0.0
-        for w in ws:
-            skip, fit = plan[e]
-            made: list[float] = []
-
-            def inject(k: int, u: float, w=w, made=made) -> float:
-                made.append(u)
-                return u + amplitude_rad * math.sin(w * (k * period))
-
-            run_episode(configs[e], model=model, exogenous=inject)
-            uc = np.array(made[: skip + fit])
-            u = uc + amplitude_rad * np.sin(w * period * np.arange(uc.size))
-            max_change = max(max_change, float(np.abs(np.diff(np.concatenate([[0.0], u]))).max()))
-            max_u = max(max_u, float(np.abs(u).max()))
-            resp.append(-single_bin(uc[skip:], w, period) / single_bin(u[skip:], w, period))
             e += 1
         out.append(Measurement(np.asarray(ws), np.array(resp), amplitude_rad, max_change, rate_step, max_u,
                                model.deflection_limit_rad))

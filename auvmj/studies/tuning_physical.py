@@ -228,7 +228,7 @@ class PhysicalObjective:
 
     def evaluate(self, controllers: Sequence[Controller]) -> list[Outcome]:
         from auvmj.linear.closed_loop import loop_stability
-        from auvmj.sim.batch import run_batch
+        from auvmj.sim.batch import loop_only, run_batch
 
         nv = len(self.vehicles)
         outcomes: list[Outcome | None] = [None] * len(controllers)
@@ -251,8 +251,8 @@ class PhysicalObjective:
                 models.append(v.model)
                 where.append((i, j))
         results: dict[tuple[int, int], object] = {}
-        looped = [k for k, m in enumerate(models) if not getattr(m, "batchable", True)]
-        if looped:  # a vehicle the batched engine does not step (REMUS 100): the loop engine, one at a time
+        looped = [k for k, m in enumerate(models) if loop_only(runs[k], m) is not None]
+        if looped:  # what the batched engine does not run (batch.loop_only): the loop engine, one at a time
             from auvmj.sim.episode import run_episode
 
             with warnings.catch_warnings():

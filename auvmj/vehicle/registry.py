@@ -61,7 +61,6 @@ class VehicleModel:
     params: _Restoring
     timestep: float
     source: str  # the committed file it equals, or how it was made (the log's auvmj.model path)
-    batchable: bool = False  # the batched engine measures pitch and plane from zero: the loop runs these
     waves_through_flow: bool = True  # waves reach it as the orbital velocity in the fluid model (opt.wind)
 
     @property

@@ -10,6 +10,7 @@ import dataclasses
 import math
 import re
 import warnings
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -253,3 +254,61 @@ def test_rollout_sensordata_is_one_step_behind_its_state_so_the_engine_reads_the
     pitch_rate = sensordata[0, :, 1]  # sensors: pitch, pitch_rate, stern_plane_angle
     qvel_pitch = state[0, :, 1 + m.nq]  # full-physics state: time, qpos, qvel, ...
     assert np.array_equal(pitch_rate[1:], qvel_pitch[:-1]) and not np.array_equal(pitch_rate, qvel_pitch)
+
+
+# REMUS 100: a vehicle trimmed off zero (nose up, plane off zero, a propeller at its trim thrust). The
+# engine starts from its trim keyframe and measures from it as the loop does: the same bits.
+REMUS_LEAD = "examples/remus100_controllers.py:Lead"  # stable on REMUS 100's own linear model
+REMUS_SCENARIO = ('vehicle = "remus100"\nmode = "realistic"\nduration_s = 3.0\nseed = 2\n[controller]\nid = "tf"\n'
+                  "num = [-3.0, -3.0]\nden = [0.05, 1.0]\n[initial]\npitch_deg = 1.5\nrate_deg_s = -2.0\n"
+                  '[reference]\nkind = "ramp"\nrate_deg_s = 1.0\nhold_deg = 1.0\n[sensors]\npitch_noise_deg = 0.1\n'
+                  "delay_steps = 2\n[disturbance]\nrandom_rms_Nm = 0.05\nsine_Nm = 0.5\nsine_period_s = 1.5\n")
+
+
+@pytest.fixture(scope="module")
+def remus_runs():
+    from auvmj import scenario as S
+    from auvmj.sim.setup import episode_config, vehicle_model
+    from controllers import resolve
+
+    remus = vehicle_model("remus100", None, "realistic")
+    lead = resolve.make(REMUS_LEAD, {})
+    configs = [EpisodeConfig(lead, math.radians(a), duration_s=2.0, step_time_s=0.5, mode="realistic")
+               for a in (1.0, -6.0)]  # -6 deg: the plane saturates
+    configs.append(episode_config(S.loads(REMUS_SCENARIO)))
+    models = [remus, remus, None]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SaturationWarning)
+        batch = run_batch(configs, models=models, threads=2)
+        loops = [run_episode(c, model=m) for c, m in zip(configs, models)]
+    return remus, configs, batch, loops
+
+
+@pytest.mark.parametrize("i", range(3))
+def test_batch_steps_remus_from_its_trim_as_the_loop_does_bit_for_bit(remus_runs, i):
+    remus, configs, batch, loops = remus_runs
+    assert remus.trim_pitch_rad != 0.0 and remus.trim_plane_rad != 0.0  # what the test is about
+    b, loop = batch.episode(i), loops[i]
+    for name in ("t", "theta", "q", "delta", "delta_cmd"):
+        assert np.array_equal(b.signals[name], loop.signals[name]), name
+    assert b.signals["theta"][0] == (math.radians(1.5) if i == 2 else 0.0)  # from the trim, or [initial]'s pitch
+    assert b.saturated == loop.saturated and (b.saturated or i != 1)
+    assert b.metrics_dict() == loop.metrics_dict()
+    if i == 2:
+        for name in ("theta_measured", "q_measured"):
+            assert np.array_equal(b.observed[name], loop.observed[name]), name
+        assert np.array_equal(b.signals["disturbance"], loop.signals["disturbance"])
+
+
+def test_batch_refuses_what_only_the_loop_runs_and_the_engines_route_it_there():
+    from auvmj import scenario as S
+    from auvmj.sim.engines import run_episodes
+    from auvmj.sim.setup import build_model, episode_config
+
+    path = Path(__file__).resolve().parents[2] / "scenarios" / "remus100_hold_5m.toml"
+    s = dataclasses.replace(S.load(path), duration_s=0.5, transient_s=0.1)
+    config, model = episode_config(s), build_model(s)
+    with pytest.raises(InputError, match=r"^episode 0: the batched engine does not run depth keeping .*engine = 'loop'$"):
+        run_batch([config], models=model)
+    (routed,) = run_episodes([config], models=[model])
+    assert np.array_equal(routed.observed["depth"], run_episode(config, model=model).observed["depth"])
