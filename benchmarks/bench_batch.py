@@ -31,6 +31,7 @@ recording, checks, metrics). The machine may be shared: ratios, not absolute tim
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import statistics
@@ -61,10 +62,16 @@ class Timed:
     def __init__(self) -> None:
         self.inside = self.metrics = 0.0
         step, metrics = batch_module._RolloutPhysics.step, batch_module.signal_metrics
+        batch_step = batch_module._BatchPhysics.step
 
         def timed_step(physics) -> None:
             t0 = time.perf_counter()
             step(physics)
+            self.inside += time.perf_counter() - t0
+
+        def timed_batch_step(physics) -> None:
+            t0 = time.perf_counter()
+            batch_step(physics)
             self.inside += time.perf_counter() - t0
 
         def timed_metrics(*args, **kwargs):
@@ -73,25 +80,27 @@ class Timed:
             self.metrics += time.perf_counter() - t0
             return out
 
-        self.originals = (step, metrics)
-        self.patched = (timed_step, timed_metrics)
+        self.originals = (step, metrics, batch_step)
+        self.patched = (timed_step, timed_metrics, timed_batch_step)
 
-    def __call__(self, cfgs, model, threads: int, split: bool = True) -> dict[str, float]:
+    def __call__(self, cfgs, model, threads: int, split: bool = True, physics: str = "rollout") -> dict[str, float]:
         """Wall and CPU seconds of one run_batch: total, inside rollout, metrics; ``loop`` = total - metrics.
 
         With the episodes split across threads, the time inside rollout and in the metrics is summed
         over the threads, so it is divided by their number (an average per thread)."""
         self.inside = self.metrics = 0.0
-        batch_module._RolloutPhysics.step, batch_module.signal_metrics = self.patched
-        batch_module.SPLIT_ACROSS_THREADS = split
+        engine = (batch_module.PHYSICS, batch_module.SPLIT_ACROSS_THREADS)
+        batch_module._RolloutPhysics.step, batch_module.signal_metrics, batch_module._BatchPhysics.step = self.patched
+        batch_module.SPLIT_ACROSS_THREADS, batch_module.PHYSICS = split, physics
         try:
             t0, c0 = time.perf_counter(), time.process_time()
             run_batch(cfgs, models=model, threads=threads, keep_signals=False)
             total, cpu = time.perf_counter() - t0, time.process_time() - c0
         finally:
-            batch_module._RolloutPhysics.step, batch_module.signal_metrics = self.originals
-            batch_module.SPLIT_ACROSS_THREADS = True
-        share = threads if split and threads > 1 else 1
+            batch_module._RolloutPhysics.step, batch_module.signal_metrics, batch_module._BatchPhysics.step = \
+                self.originals
+            batch_module.PHYSICS, batch_module.SPLIT_ACROSS_THREADS = engine
+        share = threads if split and threads > 1 and physics == "rollout" else 1
         inside, metrics = self.inside / share, self.metrics / share
         return {"total": total, "inside": inside, "metrics": metrics, "loop": total - metrics,
                 "cpu_loop": cpu - self.metrics}
@@ -123,6 +132,122 @@ def bare_stepping(model, steps: int) -> dict[str, float]:
     return {"total": time.perf_counter() - t0, "cpu": time.process_time() - c0}
 
 
+REMUS_LEAD = "examples/remus100_controllers.py:Lead"  # a pitch lead stable on REMUS 100's own linear model
+BATCH_WITHIN = 1.03  # mujoco.batch.Batch replaces rollout if it costs at most this much of it (issue 21)
+
+
+def remus_configs(n: int, duration: float) -> tuple[list[EpisodeConfig], object]:
+    from pathlib import Path
+
+    from auvmj.sim.setup import vehicle_model
+    from controllers import resolve
+
+    lead = resolve.make(str(Path(__file__).resolve().parents[1] / REMUS_LEAD), {})
+    amplitudes = (1.0, -1.0, 2.0, 0.5)
+    return ([EpisodeConfig(lead, math.radians(amplitudes[i % 4]), duration_s=duration, mode="realistic")
+             for i in range(n)], vehicle_model("remus100", None, "realistic"))
+
+
+def same_trajectories(cfgs, model, threads: int) -> bool:
+    """Every recorded signal and metric of the two backends equal, bit for bit (a saturating step included)."""
+    import warnings
+
+    from auvmj.sim.episode import SaturationWarning
+
+    out = []
+    for physics in ("rollout", "batch"):
+        batch_module.PHYSICS = physics
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", SaturationWarning)
+                out.append(run_batch(cfgs, models=model, threads=threads))
+        finally:
+            batch_module.PHYSICS = "rollout"
+    a, b = out
+    return all(x.signals.keys() == y.signals.keys() and all(np.array_equal(x.signals[k], y.signals[k]) for k in x.signals)
+               and x.metrics_dict() == y.metrics_dict() and x.saturated == y.saturated
+               for x, y in zip(a.episodes, b.episodes))
+
+
+def bare_remus(model, steps: int) -> dict[str, float]:
+    """bare_stepping for REMUS 100: from its trim keyframe with its controls (the trim thrust held), the plane
+    0.01 rad off its trim angle, the model as the engine compiles it."""
+    m = batch_module._compile(model)
+    d = mujoco.MjData(m)
+    batch_module.reset_to_trim(m, d)
+    d.ctrl[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "stern_plane")] += 0.01
+    t0, c0 = time.perf_counter(), time.process_time()
+    mujoco.mj_step(m, d, nstep=steps)
+    return {"total": time.perf_counter() - t0, "cpu": time.process_time() - c0}
+
+
+def physics_backends(repeats: int, quick: bool, threads: int) -> dict:
+    """The engine's closed loop on mujoco.rollout (today) against the same closed loop on mujoco.batch.Batch,
+    on the paper's realistic vehicle and on REMUS 100, 1 thread and ``threads``: interleaved (the order of the
+    two alternates per repeat), median; the trajectories of the two compared bit for bit; and REMUS 100's
+    closed loop against bare mj_step on it."""
+    n, duration = (4, 0.2) if quick else (128, 5.0)
+    paper = build_model(mode="realistic")
+    remus_cfg, remus = remus_configs(n, duration)
+    vehicles = {"paper": (configs("realistic", n, duration), paper), "remus100": (remus_cfg, remus)}
+    counts = sorted({1, threads})
+    timed = Timed()
+    for cfgs, model in vehicles.values():  # warm-up
+        timed(cfgs[:2], model, 1)
+        timed(cfgs[:2], model, 1, physics="batch")
+    rows: dict[tuple, list] = {}
+    steps = round(duration / paper.timestep)
+    for r in range(repeats):
+        for name, (cfgs, model) in vehicles.items():
+            for t in counts:
+                for physics in (("rollout", "batch") if r % 2 == 0 else ("batch", "rollout")):
+                    rows.setdefault((name, t, physics), []).append(timed(cfgs, model, t, physics=physics))
+        rows.setdefault(("remus100", "bare"), []).append(min((bare_remus(remus, steps) for _ in range(3)),
+                                                             key=lambda x: x["total"]))
+    us = 1e6 / (n * steps)
+    figures: dict = {"n": n, "duration_s": duration, "repeats": repeats, "within": BATCH_WITHIN}
+    for name, (cfgs, model) in vehicles.items():
+        check = cfgs[:2] + [dataclasses.replace(cfgs[0], amplitude_rad=math.radians(6.0))]  # 6 deg saturates
+        for t in counts:
+            rollout_us = statistics.median(x["loop"] for x in rows[(name, t, "rollout")]) * us
+            batch_us = statistics.median(x["loop"] for x in rows[(name, t, "batch")]) * us
+            cpu = (statistics.median(x["cpu_loop"] for x in rows[(name, t, "batch")])
+                   / statistics.median(x["cpu_loop"] for x in rows[(name, t, "rollout")]))
+            figures[f"{name}_{t}_thread{'s' if t > 1 else ''}"] = {
+                "rollout_us_per_step": rollout_us, "batch_us_per_step": batch_us, "batch_over_rollout": batch_us / rollout_us,
+                "cpu_batch_over_rollout": cpu, "bit_for_bit": same_trajectories(check, model, t)}
+    cases = [v for v in figures.values() if isinstance(v, dict)]
+    slower = [k for k, v in figures.items() if isinstance(v, dict) and v["batch_over_rollout"] > BATCH_WITHIN]
+    unequal = [k for k, v in figures.items() if isinstance(v, dict) and not v["bit_for_bit"]]
+    figures["measured_choice"] = "batch" if cases and not slower and not unequal else "rollout"
+    figures["why"] = ("within {:.0%} or faster everywhere, trajectories bit for bit".format(BATCH_WITHIN - 1)
+                      if figures["measured_choice"] == "batch" else
+                      "; ".join(([f"slower than {BATCH_WITHIN:g}x rollout on {', '.join(slower)}"] if slower else [])
+                                + ([f"trajectories differ on {', '.join(unequal)}"] if unequal else [])))
+    figures["engine_uses"] = batch_module.PHYSICS
+    bare_us = statistics.median(x["total"] for x in rows[("remus100", "bare")]) * 1e6 / steps
+    one = figures["remus100_1_thread"][f"{batch_module.PHYSICS}_us_per_step"]
+    figures["remus100_vs_bare"] = {"closed_loop_us_per_step": one, "bare_mj_step_us": bare_us, "ratio": one / bare_us,
+                                   "target": 1.1}
+    return figures
+
+
+def print_backends(f: dict) -> None:
+    print(f"physics backends, the engine's closed loop (metrics apart), N = {f['n']}, {f['duration_s']:g} s episodes, "
+          f"median of {f['repeats']} interleaved, us per physics step per episode:")
+    for key, v in f.items():
+        if isinstance(v, dict) and "batch_over_rollout" in v:
+            print(f"  {key:<20} mujoco.rollout {v['rollout_us_per_step']:.3f}, mujoco.batch.Batch {v['batch_us_per_step']:.3f}:"
+                  f" {v['batch_over_rollout']:.3f}x (CPU {v['cpu_batch_over_rollout']:.3f}x), "
+                  f"{'bit for bit' if v['bit_for_bit'] else 'NOT bit for bit'}")
+    print(f"  measured choice: {f['measured_choice']} ({f['why']}); the engine uses {f['engine_uses']}"
+          + ("" if f["measured_choice"] == f["engine_uses"] else " (this run disagrees with the committed choice)"))
+    r = f["remus100_vs_bare"]
+    print(f"REMUS 100, closed loop on one thread {r['closed_loop_us_per_step']:.3f} us per physics step against bare "
+          f"mj_step(nstep) on it {r['bare_mj_step_us']:.3f}: {r['ratio']:.2f}x (target <= {r['target']}x: "
+          f"{'met' if r['ratio'] <= r['target'] else 'NOT met'})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
@@ -131,11 +256,17 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None, help="default: the machine's cores (at least 2 "
                         "are used for the scaling figure)")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--backends", action="store_true", help="only the physics backends (mujoco.rollout against "
+                        "mujoco.batch.Batch) and REMUS 100 against bare mj_step")
     args = parser.parse_args()
     threads = args.threads or default_threads()
     q = args.quick
     if q:
         args.repeats = 1
+    if args.backends:
+        f = physics_backends(args.repeats, q, max(2, threads))
+        print(json.dumps(f, indent=2)) if args.json else print_backends(f)
+        return
     real_n, real_dur = (8, 0.2) if q else (256, 10.0)
     ideal_n, ideal_dur = (8, 0.1) if q else (2048, 2.0)
     loop_dur = real_dur
@@ -208,6 +339,7 @@ def main() -> None:
         "bare_step_us": bare_us,
         "speedup_vs_loop_bound": loop_us / bare_us,
         "repeats": args.repeats,
+        "physics_backends": physics_backends(args.repeats, q, max(2, threads)),
     }
     if args.json:
         print(json.dumps(result, indent=2))
@@ -236,6 +368,7 @@ def main() -> None:
         upper = key in ("realistic_100hz", "ideal_physics_rate")
         met = value <= target if upper else value >= target
         print(f"  {key:<20} {value:6.2f}x  (target {'<=' if upper else '>='} {target}x: {'met' if met else 'NOT met'})")
+    print_backends(result["physics_backends"])
 
 
 if __name__ == "__main__":

@@ -3,6 +3,8 @@
 Both models are stepped from their trim, interleaved, median of --repeats, three ways:
 
   mj_step       ``mujoco.mj_step(model, data, nstep=N)``: bare stepping in C, one thread, nothing recorded
+  mj_step_engine  the same, of the model as the batched engine compiles it (its sensor and contact stages off,
+                ``auvmj.sim.batch.UNUSED_STAGES``): what the engine's physics costs
   python_loop   ``mujoco.mj_step(model, data)`` once per physics step from Python, the plane command changed
                 every 10 steps (100 Hz control): what a Python control loop pays
   rollout       ``mujoco.rollout.rollout`` of a batch of episodes on one thread, open loop
@@ -50,6 +52,17 @@ def bare(m, steps):
     return (time.perf_counter() - t0) / steps * 1e6
 
 
+def engine_model(m):
+    """A copy of ``m`` as the batched engine steps it: sensors and contacts off (nothing of the hull collides)."""
+    import copy
+
+    from auvmj.sim.batch import UNUSED_STAGES
+
+    e = copy.copy(m)  # MjModel's copy is its own model (mj_copyModel)
+    e.opt.disableflags |= UNUSED_STAGES
+    return e
+
+
 def python_loop(m, steps):
     d = _trim(m)
     base = float(d.ctrl[0])
@@ -82,10 +95,13 @@ def main() -> None:
     a = ap.parse_args()
     steps, batch, repeats = (2_000, 4, 2) if a.quick else (20_000, 16, a.repeats)
     models = _vehicles()
-    results: dict[str, dict[str, list[float]]] = {v: {"mj_step": [], "python_loop": [], "rollout": []} for v in models}
+    engine = {name: engine_model(m) for name, m in models.items()}
+    results: dict[str, dict[str, list[float]]] = {v: {"mj_step": [], "mj_step_engine": [], "python_loop": [],
+                                                      "rollout": []} for v in models}
     for _ in range(repeats):
         for name, m in models.items():  # interleaved: both vehicles see the same machine load
             results[name]["mj_step"].append(bare(m, steps))
+            results[name]["mj_step_engine"].append(bare(engine[name], steps))
             results[name]["python_loop"].append(python_loop(m, steps))
             results[name]["rollout"].append(rollout(m, steps // 4, batch))
     med = {v: {k: statistics.median(x) for k, x in r.items()} for v, r in results.items()}

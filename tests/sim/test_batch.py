@@ -312,3 +312,36 @@ def test_batch_refuses_what_only_the_loop_runs_and_the_engines_route_it_there():
         run_batch([config], models=model)
     (routed,) = run_episodes([config], models=[model])
     assert np.array_equal(routed.observed["depth"], run_episode(config, model=model).observed["depth"])
+
+
+def test_the_batch_backend_steps_the_same_bits_and_sees_the_same_divergence(monkeypatch, ideal, realistic, remus_runs):
+    """batch.PHYSICS = "batch" (mujoco.batch.Batch, the side-by-side alternative benchmarks/bench_batch.py
+    measures) gives what the rollout backend gives: trajectories, a mixed batch whose episodes leave at their
+    own ends, one thread or two, the trimmed vehicle, and a diverging episode and a reset named alike."""
+    from auvmj.sim import batch as batch_module
+
+    remus, remus_configs, _, _ = remus_runs
+    configs = [EpisodeConfig(make("pd_i"), ONE_DEG, duration_s=0.4, mode="ideal"),
+               EpisodeConfig(make("i_2nd"), THREE_DEG, duration_s=0.6, step_time_s=0.1, mode="realistic"),
+               EpisodeConfig(make("i_pd"), ONE_DEG, duration_s=0.3, mode="realistic"), *remus_configs[:2]]
+    models = [ideal, realistic, realistic, remus, remus]
+    unstable = dataclasses.replace(ideal, xml=re.sub(r'damping="[0-9.e+-]+"', 'damping="-50"', ideal.xml, count=1))
+    coarse = dataclasses.replace(ideal, xml=ideal.xml.replace('timestep="0.001"', 'timestep="0.005"'))
+    bad = [EpisodeConfig(make("pd_i"), ONE_DEG, duration_s=0.3), EpisodeConfig(make("pd_i"), ONE_DEG, duration_s=0.3),
+           EpisodeConfig(make("pd_i"), ONE_DEG, duration_s=0.3, control_rate_hz=200.0)]
+    bad_models = [ideal, unstable, coarse]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SaturationWarning)
+        expected = run_batch(configs, models=models, threads=1)
+        expected_bad = run_batch(bad, models=bad_models, threads=1)
+        monkeypatch.setattr(batch_module, "PHYSICS", "batch")
+        for threads in (1, 2):
+            got = run_batch(configs, models=models, threads=threads)
+            for a, b in zip(expected.episodes, got.episodes):
+                assert a.signals.keys() == b.signals.keys()
+                assert all(np.array_equal(a.signals[k], b.signals[k]) for k in a.signals)
+                assert a.metrics_dict() == b.metrics_dict() and a.saturated == b.saturated
+        got_bad = run_batch(bad, models=bad_models, threads=1)
+    assert set(got_bad.errors) == set(expected_bad.errors) == {1, 2}
+    assert np.array_equal(got_bad.episode(0).signals["theta"], expected_bad.episode(0).signals["theta"])
+    assert "pitch rate beyond 100" in str(got_bad.errors[1]) and "MuJoCo reset its state" in str(got_bad.errors[2])
