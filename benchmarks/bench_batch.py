@@ -205,7 +205,10 @@ def physics_backends(repeats: int, quick: bool, threads: int) -> dict:
         rows.setdefault(("remus100", "bare"), []).append(min((bare_remus(remus, steps) for _ in range(3)),
                                                              key=lambda x: x["total"]))
     us = 1e6 / (n * steps)
-    figures: dict = {"n": n, "duration_s": duration, "repeats": repeats, "within": BATCH_WITHIN}
+    import os
+
+    figures: dict = {"n": n, "duration_s": duration, "repeats": repeats, "within": BATCH_WITHIN,
+                     "load_average_1min": os.getloadavg()[0]}  # at the end: how shared the machine was
     for name, (cfgs, model) in vehicles.items():
         check = cfgs[:2] + [dataclasses.replace(cfgs[0], amplitude_rad=math.radians(6.0))]  # 6 deg saturates
         for t in counts:
@@ -234,7 +237,8 @@ def physics_backends(repeats: int, quick: bool, threads: int) -> dict:
 
 def print_backends(f: dict) -> None:
     print(f"physics backends, the engine's closed loop (metrics apart), N = {f['n']}, {f['duration_s']:g} s episodes, "
-          f"median of {f['repeats']} interleaved, us per physics step per episode:")
+          f"median of {f['repeats']} interleaved, us per physics step per episode (load average "
+          f"{f['load_average_1min']:.1f} at the end):")
     for key, v in f.items():
         if isinstance(v, dict) and "batch_over_rollout" in v:
             print(f"  {key:<20} mujoco.rollout {v['rollout_us_per_step']:.3f}, mujoco.batch.Batch {v['batch_us_per_step']:.3f}:"

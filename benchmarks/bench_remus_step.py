@@ -10,7 +10,7 @@ Both models are stepped from their trim, interleaved, median of --repeats, three
   rollout       ``mujoco.rollout.rollout`` of a batch of episodes on one thread, open loop
 
 The REMUS model carries four fluid-only ellipsoids (added mass, body lift, fin lift, fin trim force) on the
-ellipsoid fluid model, one inertia-box drag body, gravity compensation and a five-joint tree (surge, heave,
+ellipsoid fluid model, one inertia-box drag body, gravity compensation and a four-joint tree (surge, heave,
 pitch, plane); the paper vehicle is a two-hinge rig with no fluid model. The machine may be shared: ratios,
 not absolute times, carry over.
 

@@ -59,6 +59,11 @@ commands; one time vector per group. Groups are split into sub-batches of at mos
 :data:`MAX_BATCH_BYTES` of recording, so the working memory is bounded whatever N; with
 ``keep_signals=False`` only the metrics are kept, so a campaign of any length stays within that bound.
 
+MuJoCo 4.2's ``mujoco.batch.Batch`` (many simulations of one model on its own thread pool, the states
+kept inside it) is the other backend (``PHYSICS = "batch"``, ``_BatchPhysics``): the same trajectories
+bit for bit, measured side by side against rollout by ``benchmarks/bench_batch.py``; the engine keeps
+rollout, as that measurement found (docs/batched-engine.md).
+
 A backend seam: a sub-batch's physics is ``_RolloutPhysics``: a state array (N, nstate) and a
 control chunk (N, substeps, nu) in, states (N, substeps, nstate) out. A GPU batch simulator (MuJoCo
 Warp) takes the same arrays; ``exogenous`` (see :func:`run_batch`) is where per-episode extra controls
