@@ -44,7 +44,7 @@ from mujoco import rollout as mj_rollout
 from auvmj.sim import batch as batch_module
 from auvmj.sim.batch import FULL_PHYSICS, default_threads, run_batch
 from auvmj.sim.episode import EpisodeRunner
-from auvmj.sim.setup import EpisodeConfig
+from auvmj.sim.setup import EpisodeConfig, step_config
 from auvmj.vehicle.calibration import build_model
 from controllers import CONTROLLER_IDS, make
 
@@ -52,7 +52,7 @@ TARGETS = {"realistic_100hz": 1.1, "ideal_physics_rate": 1.4, "speedup_vs_loop":
 
 
 def configs(mode: str, n: int, duration: float) -> list[EpisodeConfig]:
-    return [EpisodeConfig(make(CONTROLLER_IDS[i % len(CONTROLLER_IDS)]), math.radians(1.0), duration_s=duration,
+    return [step_config(make(CONTROLLER_IDS[i % len(CONTROLLER_IDS)]), math.radians(1.0), duration_s=duration,
                           mode=mode) for i in range(n)]
 
 
@@ -144,7 +144,7 @@ def remus_configs(n: int, duration: float) -> tuple[list[EpisodeConfig], object]
 
     lead = resolve.make(str(Path(__file__).resolve().parents[1] / REMUS_LEAD), {})
     amplitudes = (1.0, -1.0, 2.0, 0.5)
-    return ([EpisodeConfig(lead, math.radians(amplitudes[i % 4]), duration_s=duration, mode="realistic")
+    return ([step_config(lead, math.radians(amplitudes[i % 4]), duration_s=duration, mode="realistic")
              for i in range(n)], vehicle_model("remus100", None, "realistic"))
 
 
