@@ -31,7 +31,6 @@ recording, checks, metrics). The machine may be shared: ratios, not absolute tim
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import statistics
@@ -210,7 +209,8 @@ def physics_backends(repeats: int, quick: bool, threads: int) -> dict:
     figures: dict = {"n": n, "duration_s": duration, "repeats": repeats, "within": BATCH_WITHIN,
                      "load_average_1min": os.getloadavg()[0]}  # at the end: how shared the machine was
     for name, (cfgs, model) in vehicles.items():
-        check = cfgs[:2] + [dataclasses.replace(cfgs[0], amplitude_rad=math.radians(6.0))]  # 6 deg saturates
+        check = cfgs[:2] + [step_config(cfgs[0].controller, math.radians(6.0), duration_s=duration,  # saturates
+                                        mode="realistic")]
         for t in counts:
             rollout_us = statistics.median(x["loop"] for x in rows[(name, t, "rollout")]) * us
             batch_us = statistics.median(x["loop"] for x in rows[(name, t, "batch")]) * us

@@ -64,7 +64,7 @@ def amplitude_sweep(
     Every episode is checked before the first runs (:func:`~auvmj.sim.episode.check_episode`; its
     errors name the fields, which the command renames to its flags). ``vehicle`` and ``cruise_speed_m_s``:
     the vehicle (:func:`auvmj.sim.setup.vehicle_model`); each one's linear metrics are of its own linear model
-    (``model.plant``), and a vehicle of its own runs on the loop engine."""
+    (``model.plant``); every vehicle runs on ``engine``, from its trim."""
     from auvmj.sim.setup import vehicle_model
 
     check_engine(engine)
