@@ -1,8 +1,8 @@
 """The live view: a run's messages streamed to Foxglove or Lichtblick over WebSocket as it runs.
 
 ``auvmj run --live`` starts foxglove-sdk's WebSocket server (subprotocol ``foxglove.sdk.v1``) on
-its own :class:`foxglove.Context`, with the run log's three channels (``/tf``, ``/auv/scene``,
-``/auv/state``, :class:`auvmj.runlog.RunChannels`), advertised from the start. The run's
+its own :class:`foxglove.Context`, with the run log's four channels (``/tf``, ``/auv/scene``,
+``/auv/state``, ``/auv/trail``, :class:`auvmj.runlog.RunChannels`), advertised from the start. The run's
 :class:`~auvmj.runlog.RunMessages` (the log writer's, or one without a file) encodes each block of
 control steps once and logs the same bytes on the log's channels and on these, so the stream and
 the log carry the same messages. The server has a context of its own because the SDK cannot send a
@@ -32,11 +32,12 @@ messages go out in frames of about 1/60 s. Behind real time (or at 0) a frame go
 slower than that loses the oldest (a fast run at ``realtime 0`` can do this).
 
 ``wait_for_client``: before the run, wait for a client's subscriptions, so that every message of
-every channel a client has subscribed when the run starts reaches it, from the log's t = 0 (a viewer's
-plots then start at 0 and draw the step where the log has it). A viewer subscribes channel by channel
-as its panels open (a message each), so the run starts once a client has subscribed to all three
-channels, or once :data:`SUBSCRIPTIONS_SETTLE_S` of wall time has passed since the last subscription
-of any client; with a time limit (``wait_for_client`` a number of seconds) no subscription by then is
+every channel a client has subscribed when the run starts reaches it, from the log's t = 0 (a
+viewer's plots then start at 0 and draw the step where the log has it). A viewer subscribes channel
+by channel as its panels open (a message each), so the run starts once a client has subscribed to
+``/tf``, ``/auv/scene`` and ``/auv/state`` (not ``/auv/trail``, whose every message holds the whole
+path), or once :data:`SUBSCRIPTIONS_SETTLE_S` of wall time has passed since the last subscription of
+any client; with a time limit (``wait_for_client`` a number of seconds) no subscription by then is
 an :class:`~auvmj.errors.AuvmjError` (exit 2, one line). After the run, keep serving until every
 client has unsubscribed or gone (the server drops what it has not sent when it stops), so a client
 misses nothing. Ctrl-C stops either wait.
@@ -70,6 +71,8 @@ BACKLOG_MESSAGES = 1 << 16  # per client: 2 messages per control step, 32768 ste
 # Lichtblick 1.28.1 in headless Chromium on a loaded 2-core machine subscribed the 3D panel's /tf and
 # /auv/scene 4.5 s after the plots' /auv/state (at 0.5 s here, /tf lost its first 3.77 s: 1,624 of 2,001)
 SUBSCRIPTIONS_SETTLE_S = 5.0
+# The channels whose every message a viewer must get: /auv/trail is not one (each of its messages holds the
+# whole path so far, so a late subscriber loses nothing), and a layout without it starts the run at once too.
 TOPICS = (TOPIC_TF, TOPIC_SCENE, TOPIC_STATE)
 _POLL_S = 0.1  # how often a wait looks up from its condition (Ctrl-C is handled between looks)
 _SDK_LOG = "foxglove"  # the SDK's loggers: foxglove.websocket.server, foxglove.websocket.connected_client.poller, ...
