@@ -19,6 +19,12 @@ import pytest
 # campaign's worker processes and Ray's workers inherit it. A value already set is kept.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+# Bytecode written once and reused: this machine's environment sets PYTHONDONTWRITEBYTECODE=1, so each of the
+# suite's ~100 CLI subprocesses compiled auvmj's modules anew (measured: `auvmj table` 0.9 s with it, 0.8 s
+# without, warm). __pycache__/ is git-ignored.
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+sys.dont_write_bytecode = False
+
 # First, before anything imports mujoco: auvmj.gym gives MuJoCo's renderer a headless OpenGL backend
 # (MUJOCO_GL is read once, at mujoco's import); tests/test_gym.py renders frames in this process.
 import auvmj.gym  # noqa: F401, I001
