@@ -117,7 +117,7 @@ SPLIT_ACROSS_THREADS = True
 # What steps the physics: "rollout" (mujoco.rollout, the state carried from call to call by the engine,
 # threads as SPLIT_ACROSS_THREADS says) or "batch" (mujoco.batch.Batch, MuJoCo 4.2: the batch keeps the
 # states and steps them on its own pool). benchmarks/bench_batch.py measures the two side by side.
-PHYSICS = "rollout"
+PHYSICS = "batch"
 
 # A hook that writes per-episode extra controls into a control chunk before each rollout call:
 # ``exogenous(indices, k, chunk)`` with the episodes' indices in the batch (N,), the control step k

@@ -315,8 +315,8 @@ def test_batch_refuses_what_only_the_loop_runs_and_the_engines_route_it_there():
 
 
 def test_the_batch_backend_steps_the_same_bits_and_sees_the_same_divergence(monkeypatch, ideal, realistic, remus_runs):
-    """batch.PHYSICS = "batch" (mujoco.batch.Batch, the side-by-side alternative benchmarks/bench_batch.py
-    measures) gives what the rollout backend gives: trajectories, a mixed batch whose episodes leave at their
+    """batch.PHYSICS = "batch" (mujoco.batch.Batch, the engine's backend) gives what the rollout backend (the
+    side-by-side alternative benchmarks/bench_batch.py measures) gives: trajectories, a mixed batch whose episodes leave at their
     own ends, one thread or two, the trimmed vehicle, and a diverging episode and a reset named alike."""
     from auvmj.sim import batch as batch_module
 
@@ -332,6 +332,7 @@ def test_the_batch_backend_steps_the_same_bits_and_sees_the_same_divergence(monk
     bad_models = [ideal, unstable, coarse]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SaturationWarning)
+        monkeypatch.setattr(batch_module, "PHYSICS", "rollout")  # the reference: the engine's other backend
         expected = run_batch(configs, models=models, threads=1)
         expected_bad = run_batch(bad, models=bad_models, threads=1)
         monkeypatch.setattr(batch_module, "PHYSICS", "batch")
