@@ -249,20 +249,37 @@ def _raise_for(signum: int) -> None:
     raise Interrupted(signum, signal.Signals(signum).name)
 
 
+_raised: int | None = None  # the last signal the handler raised: a wait loop raises it again if it was lost
+
+
 def _handler(signum: int, frame) -> None:
-    global _pending
+    global _pending, _raised
     if _depth:
         if _pending is None:
             _pending = signum
         return
+    _raised = signum
     _raise_for(signum)
+
+
+def raise_lost_signal() -> None:
+    """Raise again a signal whose exception was swallowed: Python runs a handler between any two bytecodes,
+    and where the main thread was inside C code that ignores errors (an ``isinstance`` hook, a finaliser:
+    "Exception ignored in ..." on stderr) the exception never reached the caller. A wait loop calls this
+    each turn, so SIGTERM or SIGINT ends the wait whatever it interrupted."""
+    global _raised
+    if _raised is not None:
+        signum, _raised = _raised, None
+        _raise_for(signum)
 
 
 @contextlib.contextmanager
 def signals_unwind() -> Iterator[None]:
     """While inside, SIGINT, SIGTERM and SIGHUP raise (see the module docstring); the previous
     handlers come back on leaving (tests call the CLI in-process)."""
+    global _raised
     previous = {}
+    _raised = None  # a signal of an earlier block (tests call the CLI in-process) is not this one's
     try:
         for signum in UNWIND_SIGNALS:
             previous[signum] = signal.signal(signum, _handler)
@@ -273,6 +290,7 @@ def signals_unwind() -> Iterator[None]:
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+        _raised = None
 
 
 @contextlib.contextmanager

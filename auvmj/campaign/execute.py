@@ -48,6 +48,7 @@ from typing import Any
 from auvmj.campaign.results import METRICS, ResultsDir
 from auvmj.campaign.spec import MAX_EPISODES, Campaign
 from auvmj.errors import AuvmjError, InputError, PhysicsError
+from auvmj.outputs import raise_lost_signal
 
 MAX_ATTEMPTS = 3
 _MODELS: dict[tuple, Any] = {}  # this process's vehicles, built once each
@@ -418,6 +419,7 @@ def _reachable(host: str, port: int, deadline: float) -> str | None:
 
     why = "no answer"
     while True:
+        raise_lost_signal()
         left = deadline - time.monotonic()
         if left <= 0:
             return why
@@ -527,6 +529,7 @@ def join(address: str, campaign: Campaign | None = None, *, timeout_s: float = R
     try:
         thread.start()
         while thread.is_alive() and time.monotonic() < deadline:
+            raise_lost_signal()
             thread.join(0.1)
     finally:  # uploaded by ray.init, or given up on (a join still running in its thread is abandoned)
         shutil.rmtree(scratch, ignore_errors=True)
