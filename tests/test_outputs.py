@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import signal
-import warnings
 
 import pytest
 
@@ -20,9 +19,9 @@ class _SignalsItselfWhenCollected:
             total += i
 
 
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the swallowed one, on purpose
 def test_a_signal_whose_exception_a_finaliser_swallowed_is_raised_again_by_the_wait_loops_check():
-    with outputs.signals_unwind(), warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # pytest's unraisable-exception warning for the swallowed one
+    with outputs.signals_unwind():
         obj = _SignalsItselfWhenCollected()
         del obj  # the handler's Interrupted is swallowed here: without the check the caller never sees it
         with pytest.raises(Interrupted, match="SIGTERM"):
