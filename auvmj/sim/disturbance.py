@@ -140,17 +140,8 @@ def orbital_velocity_sequence(spec: DisturbanceSpec, seed: int, *, steps: int, d
     (projected on the vehicle's axis by cos(heading): head seas, 180 deg, run against it) and vertical
     -a w e^(-k d) sin(phi) (the surface's own rate at d = 0), phi = w_e t + phase. Uniform over the hull (a 1.6 m vehicle in waves of tens of
     metres); the flow's own acceleration (Froude-Krylov and its added-mass force) is not included."""
-    t = np.arange(int(steps)) * float(dt)
-    out = np.zeros((t.size, 3))
-    if not spec.waves_significant_height_m:
-        return out
-    c = wave_components(spec, seed, forward_speed_m_s=forward_speed_m_s, gravity_m_s2=gravity_m_s2,
-                        moment_per_slope_Nm=0.0)
-    speed = c["amplitude_m"] * c["w"] * np.exp(-c["k"] * spec.waves_depth_m)
-    heading = math.radians(spec.waves_heading_deg)
-    out[:, 0] = math.cos(heading) * _sum_of_cosines(t, speed, c["encounter"], c["phase"])
-    out[:, 2] = _sum_of_cosines(t, speed, c["encounter"], c["phase"] + 0.5 * math.pi)  # -sin(phi): d(eta)/dt
-    return out
+    return _orbital_sequence(spec, seed, steps=steps, dt=dt, forward_speed_m_s=forward_speed_m_s,
+                             gravity_m_s2=gravity_m_s2, power=1, phase_shift=0.0)
 
 
 def orbital_acceleration_sequence(spec: DisturbanceSpec, seed: int, *, steps: int, dt: float,
@@ -161,14 +152,25 @@ def orbital_acceleration_sequence(spec: DisturbanceSpec, seed: int, *, steps: in
     derivative is the local one), of the velocity that function gives. It is what the Froude-Krylov force
     rho V a and the added-mass reaction A a of the flow act with; the testbed does not apply it (MuJoCo's fluid
     model has no acceleration term): ``models/remus100/README.md`` measures what leaving it out costs."""
+    return _orbital_sequence(spec, seed, steps=steps, dt=dt, forward_speed_m_s=forward_speed_m_s,
+                             gravity_m_s2=gravity_m_s2, power=2, phase_shift=0.5 * math.pi)
+
+
+def _orbital_sequence(spec: DisturbanceSpec, seed: int, *, steps: int, dt: float, forward_speed_m_s: float,
+                      gravity_m_s2: float, power: int, phase_shift: float) -> np.ndarray:
+    """The orbital velocity (``power`` 1, ``phase_shift`` 0) or its time derivative at a fixed point, the
+    acceleration (``power`` 2, ``phase_shift`` pi/2: d/dt of cos(phi) is w cos(phi + pi/2)), world frame:
+    horizontal a w^power e^(-k d) cos(phi + shift) along the waves (times cos(heading)), vertical the same
+    a quarter period later."""
     t = np.arange(int(steps)) * float(dt)
     out = np.zeros((t.size, 3))
     if not spec.waves_significant_height_m:
         return out
     c = wave_components(spec, seed, forward_speed_m_s=forward_speed_m_s, gravity_m_s2=gravity_m_s2,
                         moment_per_slope_Nm=0.0)
-    accel = c["amplitude_m"] * c["w"] ** 2 * np.exp(-c["k"] * spec.waves_depth_m)
+    size = c["amplitude_m"] * c["w"] ** power * np.exp(-c["k"] * spec.waves_depth_m)
     heading = math.radians(spec.waves_heading_deg)
-    out[:, 0] = math.cos(heading) * _sum_of_cosines(t, accel, c["encounter"], c["phase"] + 0.5 * math.pi)  # -sin
-    out[:, 2] = _sum_of_cosines(t, accel, c["encounter"], c["phase"] + math.pi)  # -cos(phi)
+    out[:, 0] = math.cos(heading) * _sum_of_cosines(t, size, c["encounter"], c["phase"] + phase_shift)
+    quarter = phase_shift + 0.5 * math.pi  # -sin(phi + shift): for the velocity, d(eta)/dt
+    out[:, 2] = _sum_of_cosines(t, size, c["encounter"], c["phase"] + quarter)
     return out
