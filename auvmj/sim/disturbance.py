@@ -28,6 +28,7 @@ environmental loads, section 3.5; the default moment per slope: ``models/auv_pit
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -139,7 +140,8 @@ def orbital_velocity_sequence(spec: DisturbanceSpec, seed: int, *, steps: int, d
     elevation a cos(phi), horizontal orbital velocity a w e^(-k d) cos(phi) along the waves' direction
     (projected on the vehicle's axis by cos(heading): head seas, 180 deg, run against it) and vertical
     -a w e^(-k d) sin(phi) (the surface's own rate at d = 0), phi = w_e t + phase. Uniform over the hull (a 1.6 m vehicle in waves of tens of
-    metres); the flow's own acceleration (Froude-Krylov and its added-mass force) is not included."""
+    metres). Its own acceleration (Froude-Krylov and its added-mass force) is not in it: :func:`water_frame` flies the
+    vehicle in the frame that moves with this velocity, which carries it."""
     return _orbital_sequence(spec, seed, steps=steps, dt=dt, forward_speed_m_s=forward_speed_m_s,
                              gravity_m_s2=gravity_m_s2, power=1, phase_shift=0.0)
 
@@ -150,8 +152,9 @@ def orbital_acceleration_sequence(spec: DisturbanceSpec, seed: int, *, steps: in
     steps, world frame as :func:`orbital_velocity_sequence` (x forward, z up): the water's own acceleration,
     d/dt at a fixed point (the wave frequency w, not the encounter frequency: linear waves, where the material
     derivative is the local one), of the velocity that function gives. It is what the Froude-Krylov force
-    rho V a and the added-mass reaction A a of the flow act with; the testbed does not apply it (MuJoCo's fluid
-    model has no acceleration term): ``models/remus100/README.md`` measures what leaving it out costs."""
+    rho V a and the added-mass reaction A a of the flow act with (MuJoCo's fluid model has no acceleration term).
+    The testbed applies the acceleration along the vehicle's path instead (:func:`water_frame`, the encounter
+    frequency); ``models/remus100/README.md`` measures the difference against a reference with this one."""
     return _orbital_sequence(spec, seed, steps=steps, dt=dt, forward_speed_m_s=forward_speed_m_s,
                              gravity_m_s2=gravity_m_s2, power=2, phase_shift=0.5 * math.pi)
 
@@ -174,3 +177,41 @@ def _orbital_sequence(spec: DisturbanceSpec, seed: int, *, steps: int, dt: float
     quarter = phase_shift + 0.5 * math.pi  # -sin(phi + shift): for the velocity, d(eta)/dt
     out[:, 2] = _sum_of_cosines(t, size, c["encounter"], c["phase"] + quarter)
     return out
+
+
+@dataclass(frozen=True)
+class WaterFrame:
+    """The frame that moves with the water at the vehicle, sampled at the physics step boundaries t_i = i dt of an
+    episode; world frame as :func:`orbital_velocity_sequence` (x forward, z up), metres and seconds.
+
+    ``velocity`` (steps + 1, 3): the waves' orbital velocity at t_i (m/s), the same samples as
+    :func:`orbital_velocity_sequence`; ``acceleration`` (steps, 3): held over step i, (v_(i+1) - v_i) / dt (m/s^2):
+    the time derivative of the flow met along the vehicle's path (the encounter frequency), so the frame's velocity
+    is the orbital velocity at every step boundary and piecewise linear between; ``displacement`` (steps + 1, 3):
+    how far the frame has moved since t = 0 at t_i (m), the trapezoid sum of ``velocity`` (exact for that
+    piecewise-linear velocity).
+
+    Why: in the frame of a uniform flow of acceleration a the vehicle sees still water and gravity g - a
+    (``tests/vehicle/test_prestero.py`` checks the identity on the numpy reference). Flown there, MuJoCo's weight
+    and ``gravcomp`` buoyancy carry m (g - a) and rho V (g - a) (the Froude-Krylov force) and the joints' armature
+    the added mass's reaction to the water's acceleration, all inside ``mj_step``; the earth-frame position is the
+    model's plus ``displacement``, the earth-frame velocity the model's plus ``velocity``.
+    """
+
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    displacement: np.ndarray
+
+
+def water_frame(spec: DisturbanceSpec, seed: int, *, steps: int, dt: float, forward_speed_m_s: float,
+                gravity_m_s2: float) -> WaterFrame:
+    """The :class:`WaterFrame` of an episode of ``steps`` physics steps of ``dt`` s in the sea of ``spec`` (the
+    components of :func:`orbital_velocity_sequence`: the same seed, spectrum and encounter frequency)."""
+    v = orbital_velocity_sequence(spec, seed, steps=int(steps) + 1, dt=dt, forward_speed_m_s=forward_speed_m_s,
+                                  gravity_m_s2=gravity_m_s2)
+    acceleration = np.diff(v, axis=0) / float(dt)
+    displacement = np.zeros_like(v)
+    np.cumsum(0.5 * float(dt) * (v[:-1] + v[1:]), axis=0, out=displacement[1:])
+    for a in (v, acceleration, displacement):
+        a.setflags(write=False)  # shared by every episode of a runner: read only
+    return WaterFrame(velocity=v, acceleration=acceleration, displacement=displacement)

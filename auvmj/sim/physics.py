@@ -154,8 +154,15 @@ class PitchPhysics(dm_mujoco.Physics):
         # The pitch moment (N m) fed to the `disturbance` motor, one value per physics step of the
         # episode (None: none, the motor stays at 0); the task sets it and resets the index.
         self.disturbance: np.ndarray | None = None
-        self.flow: np.ndarray | None = None  # (steps, 3): opt.wind per physics step (m/s), with disturbance_step
-        self.disturbance_step = 0
+        self.disturbance_step = 0  # physics steps since the episode's start (the sequences' index)
+        # Waves through the flow (a vehicle free in surge and heave in a sea state): the episode flies in the frame
+        # that moves with the water (auvmj.sim.disturbance.WaterFrame), opt.gravity = g - a(t) written every physics
+        # step; None: the earth frame, the model's own gravity. Set by enter_water_frame, at every episode start.
+        self.water = None
+        self._gravities: np.ndarray | None = None  # (steps + 1, 3): opt.gravity per physics step (m/s^2)
+        self._gravity0 = m.opt.gravity.copy()  # the model's own gravity (m/s^2, world frame)
+        slides = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name) for name in ("surge", "heave")]
+        self._slides = slides if min(slides) >= 0 else None
         self._sensor_adr = {
             name: int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, name)]) for name in SENSORS
         }
@@ -204,18 +211,50 @@ class PitchPhysics(dm_mujoco.Physics):
     def has_depth(self) -> bool:
         return self._depth_adr is not None
 
+    def enter_water_frame(self, frame) -> None:
+        """Fly this episode in the frame that moves with the water (``frame``: an
+        :class:`auvmj.sim.disturbance.WaterFrame` of the episode), called after the reset to the initial state: the
+        surge and heave velocities made relative to the water at t = 0 (the vehicle starts at its earth-frame
+        velocity), opt.gravity = g - a over the first step (:meth:`step` writes it every step after); the model's
+        own gravity again with ``frame`` None."""
+        m, d = self.model.ptr, self.data.ptr
+        self.water = frame
+        if frame is None:
+            self._gravities = None
+            m.opt.gravity[:] = self._gravity0
+            return
+        if self._slides is None:
+            raise InputError("waves through the flow need a vehicle free in surge and heave (joints 'surge' and "
+                             "'heave'); this one has neither")
+        g = self._gravity0 - frame.acceleration
+        self._gravities = np.vstack([g, g[-1:]])  # the last held on past the end (step() writes one step ahead)
+        m.opt.gravity[:] = g[0]
+        # the slides' world axes (x, z columns); their velocities that make the water's velocity at t = 0
+        axes = np.array([m.jnt_axis[j][[0, 2]] for j in self._slides]).T
+        v0 = np.linalg.solve(axes, frame.velocity[0, [0, 2]])
+        for j, v in zip(self._slides, v0):
+            d.qvel[m.jnt_dofadr[j]] -= v
+
+    def _water_displacement(self, axis: int) -> float:
+        """How far the water frame has moved along world ``axis`` (0 x, 2 z up) since t = 0 (m); 0 without one."""
+        return 0.0 if self.water is None else float(self.water.displacement[self.disturbance_step, axis])
+
     def depth(self) -> float:
-        """Depth of the centre of buoyancy from the trim depth (m, positive down)."""
+        """Depth of the centre of buoyancy from the trim depth (m, positive down), earth frame: in the water frame
+        (waves through the flow) the model's depth plus the water's displacement since t = 0."""
         if self._depth_adr is None:
             raise InputError("this vehicle has no depth sensor: depth keeping needs a vehicle free in heave (remus100)")
-        return float(self.data.sensordata[self._depth_adr]) - self.trim_depth
+        depth = float(self.data.sensordata[self._depth_adr]) - self.trim_depth
+        return depth if self.water is None else depth - self._water_displacement(2)
 
     def speed(self) -> float:
-        """Forward speed u in the hull frame (m/s); nan for a vehicle without a body-velocity sensor."""
+        """Forward speed u through the water in the hull frame (m/s, the body velocity relative to the water: in the
+        water frame, the model's own); nan for a vehicle without a body-velocity sensor."""
         return math.nan if self._velocity_adr is None else float(self.data.sensordata[self._velocity_adr])
 
     def angle_of_attack(self) -> float:
-        """atan2(w, u) of the hull-frame velocity (rad, positive with the flow from below); nan without it."""
+        """atan2(w, u) of the hull-frame velocity through the water (rad, positive with the flow from below); nan
+        without it."""
         if self._velocity_adr is None:
             return math.nan
         v = self.data.sensordata
@@ -224,10 +263,12 @@ class PitchPhysics(dm_mujoco.Physics):
     def motion(self) -> tuple[float, float, float, float]:
         """What the run log records of a vehicle free in surge and heave (REMUS 100), from its sensors:
         ``(x, depth, speed, alpha)``: the centre of buoyancy's distance along world x from its trim position
-        (m) and its depth from the trim depth (m, positive down), its speed through the water (m/s) and the
-        angle of attack (rad, positive with the flow from below), both of the velocity relative to the water
-        (the body velocity less ``opt.wind``, through which the waves' orbital velocity acts), in the hull
-        frame. Reads the state only; nan for the paper's hull on a hinge, which has none of it."""
+        (m) and its depth from the trim depth (m, positive down), both in the earth frame (in the water frame of
+        waves through the flow, the model's plus the water's displacement), its speed through the water (m/s) and
+        the angle of attack (rad, positive with the flow from below), both of the velocity relative to the water
+        (the body velocity less ``opt.wind``, 0 unless the model sets one; in the water frame the body velocity is
+        already relative to it), in the hull frame. Reads the state only; nan for the paper's hull on a hinge,
+        which has none of it."""
         if self._depth_adr is None or self._velocity_adr is None:
             return math.nan, math.nan, math.nan, math.nan
         v, r, wind = self.data.sensordata, self.data.site_xmat[self._velocity_site], self.model.opt.wind
@@ -237,6 +278,8 @@ class PitchPhysics(dm_mujoco.Physics):
         sway = float(v[i + 1]) - (r[1] * wind[0] + r[4] * wind[1] + r[7] * wind[2])
         w_up = float(v[i + 2]) - (r[2] * wind[0] + r[5] * wind[1] + r[8] * wind[2])
         x = float(v[self._depth_adr - 2]) - self.trim_x
+        if self.water is not None:
+            x += self._water_displacement(0)
         return x, self.depth(), math.sqrt(u * u + sway * sway + w_up * w_up), math.atan2(-w_up, u)
 
     def stern_plane_command(self) -> float:
@@ -265,28 +308,31 @@ class PitchPhysics(dm_mujoco.Physics):
         # the state before the steps, for the message if MuJoCo resets it (formatted only then: a string
         # per step costs several mj_steps)
         t0, before = d.time, self._state()
-        moments, flow = self.disturbance, self.flow
-        if moments is None and flow is None:
+        moments, gravities = self.disturbance, self._gravities
+        if moments is None and gravities is None:
             mujoco.mj_step2(m, d)
             if nstep > 1:
                 mujoco.mj_step(m, d, nstep - 1)
             mujoco.mj_step1(m, d)
-        else:  # the moment (disturbance motor) or the water's velocity (opt.wind, waves through the flow)
-            # changes every physics step: one step at a time, the same split step
+        else:  # the moment (disturbance motor) or the water frame's gravity g - a (opt.gravity, waves through the
+            # flow) changes every physics step: one step at a time, the same split step
             first = self.disturbance_step
-            for name, sequence in (("disturbance", moments), ("flow", flow)):
-                if sequence is not None and first + nstep > len(sequence):
-                    raise PhysicsError(f"{name} sequence of {len(sequence)} physics steps ends before step "
-                                       f"{first + nstep}")
-            ctrl, index, wind = d.ctrl, self._disturbance_actuator, m.opt.wind
+            for name, steps in (("disturbance", None if moments is None else len(moments)),
+                                ("water frame", None if gravities is None else len(gravities) - 1)):
+                if steps is not None and first + nstep > steps:
+                    raise PhysicsError(f"{name} sequence of {steps} physics steps ends before step {first + nstep}")
+            ctrl, index, gravity = d.ctrl, self._disturbance_actuator, m.opt.gravity
             held = moments[first : first + nstep].tolist() if moments is not None else [None] * nstep
-            winds = flow[first : first + nstep] if flow is not None else None
+            # Gravity enters the bias forces, which mj_step1 computes for the step mj_step2 then integrates: step
+            # i + 1's is written between the two (step 0's by enter_water_frame, before the reset's forward), so
+            # every step integrates under its own g - a, and the moment under its own (mj_step2 reads ctrl).
+            following = gravities[first + 1 : first + nstep + 1] if gravities is not None else None
             for k, moment in enumerate(held):
                 if moment is not None:
                     ctrl[index] = moment
-                if winds is not None:
-                    wind[:] = winds[k]
                 mujoco.mj_step2(m, d)
+                if following is not None:
+                    gravity[:] = following[k]
                 mujoco.mj_step1(m, d)
             self.disturbance_step = first + nstep
         if rec is not None:

@@ -210,22 +210,23 @@ def scenario_conditions(s: Scenario, model, physics_steps: int) -> dict:
                              f"physics step's Nyquist frequency, {0.5 / dt:g} Hz")
         v = model.vehicle
         spec = s.disturbance
-        flow = None
+        water = None
         if getattr(model, "waves_through_flow", False) and spec.waves_significant_height_m:
             # a vehicle at speed meets the waves through the flow (its Munk moment of the orbital velocity,
-            # about 10x the pendulum moment): MuJoCo's fluid model sees the orbital velocity as opt.wind
-            from auvmj.sim.disturbance import orbital_velocity_sequence
+            # about 10x the pendulum moment) and the flow's acceleration (Froude-Krylov, the added mass's
+            # reaction): it flies in the frame that moves with the water, gravity g - a (models/remus100/README.md)
+            from auvmj.sim.disturbance import water_frame
 
-            flow = orbital_velocity_sequence(spec, s.seed, steps=physics_steps, dt=dt,
-                                             forward_speed_m_s=v.forward_speed_m_s, gravity_m_s2=v.gravity_m_s2)
+            water = water_frame(spec, s.seed, steps=physics_steps, dt=dt, forward_speed_m_s=v.forward_speed_m_s,
+                                gravity_m_s2=v.gravity_m_s2)
             spec = dataclasses.replace(spec, waves_significant_height_m=0.0)
         # 0: the model card's Froude-Krylov estimate, m g BG of the hull actually simulated
         per_slope = spec.waves_moment_per_slope_Nm or abs(model.params.restoring_nm_per_rad)
         moments = moment_sequence(spec, s.seed, steps=physics_steps, dt=dt,
                                   forward_speed_m_s=v.forward_speed_m_s, gravity_m_s2=v.gravity_m_s2,
                                   moment_per_slope_Nm=per_slope)
-        if flow is not None:
-            return {**_scenario_keywords(s, moments), "flow": flow}
+        if water is not None:
+            return {**_scenario_keywords(s, moments), "water_frame": water}
     return _scenario_keywords(s, moments)
 
 

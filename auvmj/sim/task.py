@@ -64,7 +64,9 @@ class PitchStep(dm_control_rl.Task):
     ``control_period_s``: the environment's control step (the reference's grid; default 1 ms).
     ``sensors``: a :class:`~auvmj.scenario.SensorSpec` (default perfect), seeded by ``seed``.
     ``initial``: a :class:`~auvmj.scenario.InitialSpec`. ``disturbance``: the pitch moment (N m) per
-    physics step for the whole episode, or None.
+    physics step for the whole episode, or None. ``water_frame``: waves through the flow, an
+    :class:`auvmj.sim.disturbance.WaterFrame` of the episode (the physics flies in the frame that moves with the
+    water; every observation stays in the earth frame: :meth:`PitchPhysics.depth`), or None.
     """
 
     def __init__(
@@ -79,7 +81,7 @@ class PitchStep(dm_control_rl.Task):
         seed: int = 0,
         initial=None,
         disturbance: np.ndarray | None = None,
-        flow: np.ndarray | None = None,
+        water_frame=None,
     ) -> None:
         for name, value in (("amplitude_rad", amplitude_rad), ("step_time_s", step_time_s), ("duration_s", duration_s),
                             ("control_period_s", control_period_s)):
@@ -110,8 +112,7 @@ class PitchStep(dm_control_rl.Task):
         self.sensors = SensorModel(sensors if sensors is not None else SensorSpec(), seed, observations)
         self.initial = initial if initial is not None else InitialSpec()
         self.disturbance = None if disturbance is None else np.ascontiguousarray(disturbance, dtype=float)
-        # the water's own velocity (m/s, world frame) per physics step, MuJoCo's opt.wind (waves through the flow)
-        self.flow = None if flow is None else np.ascontiguousarray(flow, dtype=float)
+        self.water_frame = water_frame  # waves through the flow: the frame that moves with the water, or None
         self._k = 0  # observation index: 0 at reset, +1 per control step
 
     def reference(self, t: float) -> float:
@@ -150,10 +151,9 @@ class PitchStep(dm_control_rl.Task):
             d.qpos[physics._qpos_pitch] = physics.trim_pitch + pitch if physics.trim_pitch else pitch
             d.qvel[physics._qvel_pitch] = math.radians(init.rate_deg_s)
         physics.disturbance = self.disturbance
-        physics.flow = self.flow
-        if self.flow is not None:
-            physics.model.ptr.opt.wind[:] = self.flow[0]
         physics.disturbance_step = 0
+        # after the initial state: its surge and heave velocities are made relative to the water
+        physics.enter_water_frame(self.water_frame)
         self._k = 0
 
     def action_spec(self, physics: PitchPhysics) -> specs.BoundedArray:
