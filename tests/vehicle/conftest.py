@@ -28,7 +28,7 @@ def realised(remus):
 def run_mujoco(r, plane_cmd, duration, autopilot=None, wind=None):
     """Fly the MuJoCo model from its trim: ``plane_cmd(t)`` (rad, absolute) or ``autopilot(t, y)`` with y = (u, w,
     q, depth, theta, plane) every CONTROL_DT; ``wind``: the water's velocity per physics step (``opt.wind``, as the
-    testbed sets it, (steps, 3)). Returns rows (t, u, w, q, depth, theta, plane) every CONTROL_DT."""
+    testbed set it before it flew waves in the water's frame, (steps, 3)). Returns rows (t, u, w, q, depth, theta, plane) every CONTROL_DT."""
     m, d = r.trim_data()
     adr = {n: int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, n)]) for n in R.SENSORS}
     sd = d.sensordata

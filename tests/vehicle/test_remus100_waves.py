@@ -1,40 +1,57 @@
-"""What the testbed leaves out of the waves on REMUS 100, measured: the water's own acceleration.
+"""REMUS 100 in waves, the testbed's own run against the numpy reference with the flow's acceleration.
 
-The testbed gives MuJoCo's fluid model the waves' orbital velocity as the water's velocity (``opt.wind``) each
-physics step; the fluid model has no acceleration term, so the Froude-Krylov force rho V a and the added mass's
-reaction to the accelerating water, M_A (a + q (-w_c, u_c)), are not applied (``prestero.flow_forces`` derives
-them: at q = 0, X = (rho V - X_udot) a_x, Z = (rho V - Z_wdot) a_z, M = -M_wdot a_z). The numpy reference with the
-realised terms flies the same autopilot in the wave scenario's sea state (Hs 1 m, Tp 8 s, Pierson-Moskowitz,
-head seas, 5 m, seed 0) with and without them, beside the testbed's run: the first 20 s of a 5 m depth change.
+The testbed flies a vehicle whose waves act through the flow in the frame that moves with the water
+(``auvmj.sim.disturbance.water_frame``: opt.wind = 0, opt.gravity = g - a every physics step, a the acceleration of
+the flow met along the vehicle's path), so MuJoCo's weight, ``gravcomp`` buoyancy and joint armature carry the
+Froude-Krylov force rho V a and the added mass's reaction to the accelerating water, M_A (a + q (-w_c, u_c)), which
+its fluid model (velocity terms only) has not; what the loop sees is in the earth frame (depth: the model's plus the
+water's displacement). The shipped wave scenario (``scenarios/remus100_depth_change_waves.toml``: Hs 1 m, Tp 8 s,
+Pierson-Moskowitz, head seas, 5 m, seed 0, the 5 m depth change under its lead and depth loop) is run for its first
+20 s through ``run_episode``; the reference (``prestero.simulate``, realised terms, the same controllers stepped on
+its own state) flies it with the flow's velocity and acceleration (``prestero.flow_forces``), or the velocity only.
 
-Measured: the reference without the acceleration reproduces the testbed (pitch 0.12 deg RMS, 0.27 peak; depth
-0.005 m RMS, 0.008 peak); with it, the testbed's error is pitch 4.86 deg RMS, 13.5 deg peak, depth 0.130 m RMS,
-0.348 m peak (the model card's figures), and the waves' own pitch response, 6.2 deg RMS in the testbed, is
-3.1 deg RMS: the testbed doubles it. The acceleration is the local one (d/dt at a fixed point, the wave
-frequency; ``orbital_acceleration_sequence``).
+Measured (the model card's table, ``STATED``): against the reference with the along-path acceleration, pitch 0.047 deg
+RMS (0.16 peak), depth 0.006 m RMS (0.008 peak): the testbed is that reference. Against the reference with the local
+acceleration (d/dt at a fixed point, the wave frequency; ``orbital_acceleration_sequence``) 0.72 deg RMS (1.8 peak),
+0.036 m RMS (0.055 peak): the Doppler part, kU/w = 0.12 at the peak frequency, a ninth of the 6.6 deg RMS (21.8 peak)
+that leaving the acceleration out cost: the testbed's former treatment (the orbital velocity as opt.wind each physics
+step, flown by hand here) against the same reference; that treatment is the velocity-only reference to 0.10 deg RMS
+(0.25 peak), 0.005 m, so what it missed is the acceleration. The waves' own effect (waves minus still water) in the
+testbed: pitch 3.55 deg RMS (11.5 peak), depth 0.44 m RMS (0.79 peak).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from pathlib import Path
 
-import mujoco
 import numpy as np
 import pytest
 
-from auvmj.scenario import DisturbanceSpec
+from auvmj import scenario as S
 from auvmj.sim.disturbance import orbital_acceleration_sequence, orbital_velocity_sequence, wave_components
+from auvmj.sim.episode import run_episode
+from auvmj.sim.setup import build_model, episode_config
 from auvmj.vehicle import prestero as P
 from auvmj.vehicle import remus100 as R
+from controllers.depth import DepthLoop
+from controllers.discrete import DiscreteController
 
-from .conftest import CONTROL_DT, DEPTH_CHANGE_S, depth_autopilot, run_mujoco, run_reference
+from .conftest import CONTROL_DT, DEPTH_CHANGE_S, run_mujoco, run_reference
 
+REPO = Path(__file__).resolve().parents[2]
 DURATION_S = DEPTH_CHANGE_S
-SEA = DisturbanceSpec(waves_significant_height_m=1.0, waves_peak_period_s=8.0, waves_depth_m=5.0,
-                      waves_heading_deg=180.0)  # scenarios/remus100_depth_change_waves.toml's sea
-SEED, SPEED = 0, 1.5
-# The card's figures (models/remus100/README.md, "Waves"): the testbed against the reference with the acceleration
-STATED = {"pitch_rms_deg": 4.86, "pitch_peak_deg": 13.5, "depth_rms_m": 0.130, "depth_peak_m": 0.348}
+SCENARIO = dataclasses.replace(S.load(REPO / "scenarios" / "remus100_depth_change_waves.toml"), duration_s=DURATION_S)
+SEA, SEED, SPEED = SCENARIO.disturbance, SCENARIO.seed, SCENARIO.cruise_speed_m_s
+# The card's figures (models/remus100/README.md, "Waves"): the testbed against the reference with the along-path
+# acceleration and with the local one; the former treatment (opt.wind only) against the local one; the waves' effect
+STATED = {
+    "along_path": {"pitch_rms_deg": 0.047, "pitch_peak_deg": 0.16, "depth_rms_m": 0.0059, "depth_peak_m": 0.0080},
+    "local": {"pitch_rms_deg": 0.72, "pitch_peak_deg": 1.81, "depth_rms_m": 0.036, "depth_peak_m": 0.055},
+    "former": {"pitch_rms_deg": 6.61, "pitch_peak_deg": 21.8, "depth_rms_m": 0.220, "depth_peak_m": 0.455},
+    "waves_effect": {"pitch_rms_deg": 3.55, "pitch_peak_deg": 11.5, "depth_rms_m": 0.437, "depth_peak_m": 0.786},
+}
 
 
 class SeaFlow:
@@ -61,6 +78,7 @@ class SeaFlow:
 
 
 def _difference(a, b) -> dict[str, float]:
+    """Pitch and depth of two runs' rows (column 5 pitch, rad; 4 depth, m), each from its start: RMS and peak."""
     pitch = np.degrees((a[:, 5] - a[0, 5]) - (b[:, 5] - b[0, 5]))
     depth = (a[:, 4] - a[0, 4]) - (b[:, 4] - b[0, 4])
     return {"pitch_rms_deg": float(np.sqrt(np.mean(pitch**2))), "pitch_peak_deg": float(np.max(np.abs(pitch))),
@@ -83,75 +101,94 @@ def test_the_flow_functions_are_the_testbeds_sequences():
 
 
 @pytest.fixture(scope="module")
-def runs(remus, realised, depth_change):
-    target = R.DEFAULT_DEPTH_M + 5.0
+def model():
+    return build_model(SCENARIO)
+
+
+def _rows(episode) -> np.ndarray:
+    """An episode's control-step observations as the reference's rows: depth (m, earth frame) and pitch (rad)."""
+    o = episode.observed
+    rows = np.zeros((o["t"].size, 7))
+    rows[:, 0], rows[:, 4], rows[:, 5] = o["t"], o["depth"], o["theta"]
+    return rows
+
+
+@pytest.fixture(scope="module")
+def testbed(model):
+    """The shipped wave scenario's first 20 s in the testbed (the dm_control loop, as ``auvmj run`` runs it)."""
+    return _rows(run_episode(episode_config(SCENARIO), model=model))
+
+
+def shipped_autopilot(model, pitch0: float, plane0: float):
+    """The shipped scenario's controllers (its lead, sampled as the testbed samples it, and its depth loop) as an
+    ``autopilot(t, y)`` of the conftest runners, y = (u, w, q, depth, theta, plane) absolute: pitch and depth
+    observed from the trim (``pitch0``, the trim depth), the command about the trim plane angle ``plane0`` (rad)."""
+    loop = SCENARIO.depth_loop
+    lead = DiscreteController(SCENARIO.controller.make(), CONTROL_DT, limit=model.deflection_limit_rad,
+                              anti_windup=SCENARIO.controller.anti_windup)
+    outer = DepthLoop(loop.kp_rad_per_m, loop.ki_rad_per_m_s, math.radians(loop.pitch_limit_deg), CONTROL_DT)
+    lead.reset()
+    depth_step = SCENARIO.reference.amplitude_m  # m below the trim depth from t = 0
+
+    def autopilot(_t, y):
+        pitch_ref = outer.step(depth_step, y[3] - R.DEFAULT_DEPTH_M)
+        return plane0 + lead.step(pitch_ref, y[4] - pitch0, y[2])
+
+    return autopilot
+
+
+@pytest.fixture(scope="module")
+def reference(model, remus, realised):
+    """The reference flying the shipped scenario's controllers from its own trim in the sea ``flow`` (a SeaFlow);
+    each flown once."""
+    trim = P.trim(realised, SPEED)
+    runs = {}
+
+    def fly(name: str, flow):
+        if name not in runs:
+            runs[name] = run_reference(realised, duration=DURATION_S, servo=remus.design.servo, flow=flow,
+                                       autopilot=shipped_autopilot(model, trim.theta_rad, trim.delta_rad))
+        return runs[name]
+
+    return fly
+
+
+def test_the_testbed_in_waves_is_the_reference_with_the_along_path_acceleration(testbed, reference):
+    d = _difference(testbed, reference("along_path", SeaFlow(True, along_path=True)))
+    assert d == pytest.approx(STATED["along_path"], rel=0.05), d
+    assert d["pitch_rms_deg"] < 0.1 and d["depth_peak_m"] < 0.015, d  # the task's bound: about 0.1 deg RMS
+
+
+def test_what_is_left_is_the_doppler_part_against_the_local_acceleration(testbed, reference):
+    """The reference with the local acceleration (the table's "with it" of the former card) differs from the one
+    along the path by the Doppler shift of the acceleration only; the testbed is a tenth of the velocity-only
+    error from it."""
+    local = reference("local", SeaFlow(True))
+    d = _difference(testbed, local)
+    assert d == pytest.approx(STATED["local"], rel=0.05), d
+    assert d["pitch_rms_deg"] < 0.15 * STATED["former"]["pitch_rms_deg"], d
+
+
+def test_leaving_the_acceleration_out_cost_more_than_the_waves_do(model, remus, reference):
+    """The former treatment, by hand: MuJoCo given the orbital velocity as opt.wind each physics step and nothing
+    else. Against the reference with the acceleration its error is nearly twice the waves' own pitch response (test
+    below); against the reference with the velocity only it is 0.10 deg RMS (0.25 peak), 0.005 m (0.007 peak): what it
+    left out is the acceleration."""
     steps = int(round(DURATION_S / 0.001))
     wind = orbital_velocity_sequence(SEA, SEED, steps=steps, dt=0.001, forward_speed_m_s=SPEED, gravity_m_s2=9.81)
-    testbed = run_mujoco(remus, None, DURATION_S, autopilot=depth_autopilot(remus.trim.plane_rad, target), wind=wind)
-    d0 = P.trim(realised, SPEED).delta_rad
-
-    def reference(flow):
-        return run_reference(realised, duration=DURATION_S, autopilot=depth_autopilot(d0, target),
-                             servo=remus.design.servo, flow=flow)
-
-    return {"testbed": testbed, "calm": depth_change[1], "velocity": reference(SeaFlow(False)),
-            "full": reference(SeaFlow(True))}
+    former = run_mujoco(remus, None, DURATION_S, wind=wind,
+                        autopilot=shipped_autopilot(model, remus.trim.pitch_rad, remus.trim.plane_rad))
+    d = _difference(former, reference("local", SeaFlow(True)))
+    assert d == pytest.approx(STATED["former"], rel=0.05), d
+    assert d["pitch_rms_deg"] > 1.5 * STATED["waves_effect"]["pitch_rms_deg"]
+    same = _difference(former, reference("velocity_only", SeaFlow(False)))
+    assert same["pitch_rms_deg"] < 0.15 and same["depth_peak_m"] < 0.015, same
 
 
-def test_the_reference_without_the_acceleration_is_the_testbed(runs):
-    d = _difference(runs["testbed"], runs["velocity"])
-    assert d["pitch_peak_deg"] < 0.4 and d["depth_peak_m"] < 0.015, d  # measured 0.27 deg, 0.008 m
-
-
-def test_the_testbeds_error_in_waves_is_the_card_s(runs):
-    d = _difference(runs["testbed"], runs["full"])
-    assert d == pytest.approx(STATED, rel=0.05), d
-    # the waves' own pitch response, testbed against the full equations: about twice (6.2 against 3.1 deg RMS)
-    testbed, full = _difference(runs["testbed"], runs["calm"]), _difference(runs["full"], runs["calm"])
-    assert 1.7 < testbed["pitch_rms_deg"] / full["pitch_rms_deg"] < 2.3, (testbed, full)
-
-
-def test_the_water_frame_carries_the_acceleration_natively(remus, realised, runs):
-    """The card's native route: MuJoCo flown in the frame of the water (opt.wind = 0, opt.gravity = g - a each
-    physics step, a the flow's acceleration along the path), the autopilot reading the earth-frame depth (the
-    model's plus the water's displacement). It is the reference with the along-path acceleration (measured 0.054
-    deg RMS, 0.006 m), and a fifth of today's error from the reference with the local one (0.96 deg RMS, 2.3 peak)."""
-    m, d = remus.trim_data()
-    flow = SeaFlow(True, along_path=True)
-    per, n = int(round(CONTROL_DT / m.opt.timestep)), round(DURATION_S / CONTROL_DT)
-    c = wave_components(SEA, SEED, forward_speed_m_s=SPEED, gravity_m_s2=9.81, moment_per_slope_Nm=0.0)
-    speed = c["amplitude_m"] * c["w"] * np.exp(-c["k"] * SEA.waves_depth_m)
-    t = (np.arange(n * per) + 0.5) * m.opt.timestep  # mid-step: the acceleration held over each step
-    phi = np.outer(t, c["encounter"]) + c["phase"]
-    accel = np.column_stack([-math.cos(math.radians(SEA.waves_heading_deg)) * np.sin(phi) @ (speed * c["encounter"]),
-                             -np.cos(phi) @ (speed * c["encounter"])])  # earth x forward, z up
-    g0 = m.opt.gravity.copy()
-    v0 = flow(0.0)
-    joint = {j: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in ("surge", "heave")}
-    slides = np.array([m.jnt_axis[joint[j]][[0, 2]] for j in ("surge", "heave")])
-    d.qvel[:2] -= np.linalg.solve(slides.T, [v0[0], -v0[1]])  # the velocity relative to the water (z up)
-    mujoco.mj_forward(m, d)
-    sensor = {k: int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, k)]) for k in R.SENSORS}
-
-    def earth_depth(time):  # the model's depth plus the water's displacement (down) since t = 0
-        return d.sensordata[sensor["depth"] + 2] - (speed / c["encounter"]) @ (
-            np.cos(c["encounter"] * time + c["phase"]) - np.cos(c["phase"]))
-
-    ap = depth_autopilot(remus.trim.plane_rad, R.DEFAULT_DEPTH_M + 5.0)
-    rows = [(d.sensordata[sensor["pitch"]], earth_depth(0.0))]
-    for k in range(n):
-        y = (0.0, 0.0, d.sensordata[sensor["pitch_rate"]], rows[-1][1], rows[-1][0], 0.0)
-        d.ctrl[0] = ap(k * CONTROL_DT, y)
-        for i in range(k * per, (k + 1) * per):
-            m.opt.gravity[:] = g0 - (accel[i, 0], 0.0, accel[i, 1])
-            mujoco.mj_step(m, d)
-        rows.append((d.sensordata[sensor["pitch"]], earth_depth((k + 1) * CONTROL_DT)))
-    water = np.zeros((n + 1, 7))
-    water[:, 5], water[:, 4] = np.array(rows).T
-    d0 = P.trim(realised, SPEED).delta_rad
-    path = run_reference(realised, duration=DURATION_S, autopilot=depth_autopilot(d0, R.DEFAULT_DEPTH_M + 5.0),
-                         servo=remus.design.servo, flow=flow)
-    native = _difference(water, path)
-    assert native["pitch_rms_deg"] < 0.1 and native["depth_peak_m"] < 0.015, native
-    local = _difference(water, runs["full"])
-    assert local["pitch_rms_deg"] < 0.3 * STATED["pitch_rms_deg"], local
+def test_the_waves_own_effect_in_the_testbed(model, testbed):
+    """Run in waves minus in still water (the same scenario without its sea): mostly the depth loop answering the
+    water's own heave (the vehicle is carried up and down with the water)."""
+    calm = _rows(run_episode(episode_config(dataclasses.replace(SCENARIO, disturbance=S.DisturbanceSpec())),
+                             model=model))
+    d = _difference(testbed, calm)
+    assert d == pytest.approx(STATED["waves_effect"], rel=0.05), d
