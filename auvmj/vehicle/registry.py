@@ -61,7 +61,7 @@ class VehicleModel:
     params: _Restoring
     timestep: float
     source: str  # the committed file it equals, or how it was made (the log's auvmj.model path)
-    waves_through_flow: bool = True  # waves reach it as the orbital velocity in the fluid model (opt.wind)
+    waves_through_flow: bool = True  # waves reach it through the flow: flown in the water's frame (auvmj.sim.physics)
 
     @property
     def deflection_limit_rad(self) -> float:

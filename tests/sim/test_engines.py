@@ -135,3 +135,27 @@ def test_ctrl_c_mid_batch_exits_130_with_nothing_half_written(tmp_path):
     for path in logs.iterdir():  # only complete logs, never a partial or temporary file
         assert path.suffix == ".mcap" and ".incomplete" not in path.name and not path.name.startswith(".")
         assert read_run_log(path).status == "complete"
+
+
+def test_waves_through_the_flow_are_refused_by_the_batch_and_routed_to_the_loop():
+    """REMUS 100 in a sea state flies in the water's frame (opt.gravity = g - a per physics step): batch.loop_only
+    names it, run_batch refuses it in one line and run_episodes runs it in the loop, the loop's bits."""
+    import dataclasses
+
+    from auvmj import scenario as S
+    from auvmj.errors import InputError
+    from auvmj.sim.batch import loop_only, run_batch
+    from auvmj.sim.episode import run_episode
+    from auvmj.sim.setup import build_model, episode_config
+
+    s = S.loads('vehicle = "remus100"\nduration_s = 0.5\ntransient_s = 0.1\n[controller]\n'
+                'id = "examples/remus100_controllers.py:Lead"\n[reference]\nkind = "steps"\ntimes_s = [0.0]\n'
+                'values_deg = [1.0]\n[disturbance]\nwaves_significant_height_m = 1.0\nwaves_peak_period_s = 8.0\n',
+                base_dir=Path(__file__).resolve().parents[2])
+    config, model = episode_config(s), build_model(s)
+    assert loop_only(config, model) == "waves through the flow (vehicle 'remus100' in a sea state)"
+    assert loop_only(episode_config(dataclasses.replace(s, disturbance=S.DisturbanceSpec())), model) is None
+    with pytest.raises(InputError, match=r"^episode 0: the batched engine does not run waves through the flow .*'loop'$"):
+        run_batch([config], models=model)
+    (routed,) = run_episodes([config], models=[model])
+    assert np.array_equal(routed.signals["theta"], run_episode(config, model=model).signals["theta"])
