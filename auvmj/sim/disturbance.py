@@ -184,21 +184,21 @@ class WaterFrame:
     """The frame that moves with the water at the vehicle, sampled at the physics step boundaries t_i = i dt of an
     episode; world frame as :func:`orbital_velocity_sequence` (x forward, z up), metres and seconds.
 
-    ``velocity`` (steps + 1, 3): the waves' orbital velocity at t_i (m/s), the same samples as
-    :func:`orbital_velocity_sequence`; ``acceleration`` (steps, 3): held over step i, (v_(i+1) - v_i) / dt (m/s^2):
-    the time derivative of the flow met along the vehicle's path (the encounter frequency), so the frame's velocity
-    is the orbital velocity at every step boundary and piecewise linear between; ``displacement`` (steps + 1, 3):
-    how far the frame has moved since t = 0 at t_i (m), the trapezoid sum of ``velocity`` (exact for that
-    piecewise-linear velocity).
+    ``start_velocity`` (3,): the waves' orbital velocity at t = 0 (m/s, :func:`orbital_velocity_sequence`'s first
+    sample); ``acceleration`` (steps, 3): held over step i, (v_(i+1) - v_i) / dt (m/s^2), v_i that sequence's samples:
+    the time derivative of the flow met along the vehicle's path (the encounter frequency), so the frame's velocity,
+    ``start_velocity`` + dt (a_0 + ... + a_(i-1)), is the orbital velocity at every step boundary (to rounding) and
+    piecewise linear between; ``displacement`` (steps + 1, 3): how far the frame has moved since t = 0 at t_i (m),
+    the trapezoid sum of the orbital velocity (exact for that piecewise-linear velocity). 48 bytes per physics step.
 
     Why: in the frame of a uniform flow of acceleration a the vehicle sees still water and gravity g - a
     (``tests/vehicle/test_prestero.py`` checks the identity on the numpy reference). Flown there, MuJoCo's weight
     and ``gravcomp`` buoyancy carry m (g - a) and rho V (g - a) (the Froude-Krylov force) and the joints' armature
     the added mass's reaction to the water's acceleration, all inside ``mj_step``; the earth-frame position is the
-    model's plus ``displacement``, the earth-frame velocity the model's plus ``velocity``.
+    model's plus ``displacement``, the earth-frame velocity the model's plus the frame's.
     """
 
-    velocity: np.ndarray
+    start_velocity: np.ndarray
     acceleration: np.ndarray
     displacement: np.ndarray
 
@@ -212,6 +212,7 @@ def water_frame(spec: DisturbanceSpec, seed: int, *, steps: int, dt: float, forw
     acceleration = np.diff(v, axis=0) / float(dt)
     displacement = np.zeros_like(v)
     np.cumsum(0.5 * float(dt) * (v[:-1] + v[1:]), axis=0, out=displacement[1:])
-    for a in (v, acceleration, displacement):
+    start = v[0].copy()
+    for a in (start, acceleration, displacement):
         a.setflags(write=False)  # shared by every episode of a runner: read only
-    return WaterFrame(velocity=v, acceleration=acceleration, displacement=displacement)
+    return WaterFrame(start_velocity=start, acceleration=acceleration, displacement=displacement)

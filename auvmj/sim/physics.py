@@ -159,7 +159,7 @@ class PitchPhysics(dm_mujoco.Physics):
         # that moves with the water (auvmj.sim.disturbance.WaterFrame), opt.gravity = g - a(t) written every physics
         # step; None: the earth frame, the model's own gravity. Set by enter_water_frame, at every episode start.
         self.water = None
-        self._gravities: np.ndarray | None = None  # (steps + 1, 3): opt.gravity per physics step (m/s^2)
+        self._acceleration: np.ndarray | None = None  # (steps, 3): the frame's, opt.gravity = g - it (m/s^2)
         self._gravity0 = m.opt.gravity.copy()  # the model's own gravity (m/s^2, world frame)
         slides = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name) for name in ("surge", "heave")]
         self._slides = slides if min(slides) >= 0 else None
@@ -220,18 +220,17 @@ class PitchPhysics(dm_mujoco.Physics):
         m, d = self.model.ptr, self.data.ptr
         self.water = frame
         if frame is None:
-            self._gravities = None
+            self._acceleration = None
             m.opt.gravity[:] = self._gravity0
             return
         if self._slides is None:
             raise InputError("waves through the flow need a vehicle free in surge and heave (joints 'surge' and "
                              "'heave'); this one has neither")
-        g = self._gravity0 - frame.acceleration
-        self._gravities = np.vstack([g, g[-1:]])  # the last held on past the end (step() writes one step ahead)
-        m.opt.gravity[:] = g[0]
+        self._acceleration = frame.acceleration
+        np.subtract(self._gravity0, frame.acceleration[0], out=m.opt.gravity)
         # the slides' world axes (x, z columns); their velocities that make the water's velocity at t = 0
         axes = np.array([m.jnt_axis[j][[0, 2]] for j in self._slides]).T
-        v0 = np.linalg.solve(axes, frame.velocity[0, [0, 2]])
+        v0 = np.linalg.solve(axes, frame.start_velocity[[0, 2]])
         for j, v in zip(self._slides, v0):
             d.qvel[m.jnt_dofadr[j]] -= v
 
@@ -308,8 +307,8 @@ class PitchPhysics(dm_mujoco.Physics):
         # the state before the steps, for the message if MuJoCo resets it (formatted only then: a string
         # per step costs several mj_steps)
         t0, before = d.time, self._state()
-        moments, gravities = self.disturbance, self._gravities
-        if moments is None and gravities is None:
+        moments, accelerations = self.disturbance, self._acceleration
+        if moments is None and accelerations is None:
             mujoco.mj_step2(m, d)
             if nstep > 1:
                 mujoco.mj_step(m, d, nstep - 1)
@@ -317,22 +316,23 @@ class PitchPhysics(dm_mujoco.Physics):
         else:  # the moment (disturbance motor) or the water frame's gravity g - a (opt.gravity, waves through the
             # flow) changes every physics step: one step at a time, the same split step
             first = self.disturbance_step
-            for name, steps in (("disturbance", None if moments is None else len(moments)),
-                                ("water frame", None if gravities is None else len(gravities) - 1)):
-                if steps is not None and first + nstep > steps:
-                    raise PhysicsError(f"{name} sequence of {steps} physics steps ends before step {first + nstep}")
-            ctrl, index, gravity = d.ctrl, self._disturbance_actuator, m.opt.gravity
+            for name, sequence in (("disturbance", moments), ("water frame", accelerations)):
+                if sequence is not None and first + nstep > len(sequence):
+                    raise PhysicsError(f"{name} sequence of {len(sequence)} physics steps ends before step "
+                                       f"{first + nstep}")
+            ctrl, index, gravity, g0 = d.ctrl, self._disturbance_actuator, m.opt.gravity, self._gravity0
             held = moments[first : first + nstep].tolist() if moments is not None else [None] * nstep
             # Gravity enters the bias forces, which mj_step1 computes for the step mj_step2 then integrates: step
             # i + 1's is written between the two (step 0's by enter_water_frame, before the reset's forward), so
             # every step integrates under its own g - a, and the moment under its own (mj_step2 reads ctrl).
-            following = gravities[first + 1 : first + nstep + 1] if gravities is not None else None
+            # (the last step's held on past the episode's end)
+            following = accelerations[first + 1 : first + nstep + 1] if accelerations is not None else ()
             for k, moment in enumerate(held):
                 if moment is not None:
                     ctrl[index] = moment
                 mujoco.mj_step2(m, d)
-                if following is not None:
-                    gravity[:] = following[k]
+                if k < len(following):
+                    np.subtract(g0, following[k], out=gravity)
                 mujoco.mj_step1(m, d)
             self.disturbance_step = first + nstep
         if rec is not None:

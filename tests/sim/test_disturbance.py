@@ -34,12 +34,12 @@ def closed_form():
 
 
 def test_the_frames_velocity_is_the_orbital_velocity_at_every_step_boundary(frame):
-    assert frame.velocity.shape == frame.displacement.shape == (STEPS + 1, 3) and frame.acceleration.shape == (STEPS, 3)
+    """A frame accelerating as ``acceleration`` from ``start_velocity`` is at the orbital velocity after each step."""
+    assert frame.displacement.shape == (STEPS + 1, 3) and frame.acceleration.shape == (STEPS, 3)
     v = orbital_velocity_sequence(SEA, SEED, steps=STEPS + 1, dt=DT, forward_speed_m_s=SPEED, gravity_m_s2=G)
-    assert np.array_equal(frame.velocity, v)
-    # a frame accelerating as `acceleration` from velocity[0] is at velocity[i] after each step i
-    assert np.allclose(frame.velocity[0] + np.cumsum(frame.acceleration, axis=0) * DT, v[1:], rtol=0, atol=1e-12)
-    assert not frame.velocity.flags.writeable and not frame.acceleration.flags.writeable
+    assert np.array_equal(frame.start_velocity, v[0])
+    assert np.allclose(v[0] + np.cumsum(frame.acceleration, axis=0) * DT, v[1:], rtol=0, atol=1e-12)
+    assert not frame.start_velocity.flags.writeable and not frame.acceleration.flags.writeable
 
 
 def test_the_acceleration_is_the_flows_along_the_path(frame, closed_form):
@@ -68,4 +68,4 @@ def test_the_displacement_is_the_integral_of_the_orbital_velocity(frame, closed_
 
 def test_a_calm_sea_is_the_earth_frame():
     calm = water_frame(DisturbanceSpec(), SEED, steps=10, dt=DT, forward_speed_m_s=SPEED, gravity_m_s2=G)
-    assert not calm.velocity.any() and not calm.acceleration.any() and not calm.displacement.any()
+    assert not calm.start_velocity.any() and not calm.acceleration.any() and not calm.displacement.any()

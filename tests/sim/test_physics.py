@@ -89,7 +89,7 @@ def test_each_physics_step_integrates_under_its_own_gravity(model):
     g = m.opt.gravity.copy()
     slides = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in ("surge", "heave")]
     axes = np.array([m.jnt_axis[j][[0, 2]] for j in slides]).T
-    d.qvel[[m.jnt_dofadr[j] for j in slides]] -= np.linalg.solve(axes, frame.velocity[0, [0, 2]])
+    d.qvel[[m.jnt_dofadr[j] for j in slides]] -= np.linalg.solve(axes, frame.start_velocity[[0, 2]])
     for k in range(steps // 10):
         command = model.trim_plane_rad + 0.1 * np.sin(k / 10)
         physics.data.ptr.ctrl[0] = command

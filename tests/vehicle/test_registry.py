@@ -126,8 +126,8 @@ def test_waves_reach_remus_through_the_flow(remus):
     config = episode_config(waves)
     c = conditions(config, remus)
     frame = c["water_frame"]  # flown in the frame that moves with the water (auvmj.sim.disturbance.water_frame)
-    assert frame.velocity.shape == (8001, 3) and np.max(np.abs(frame.velocity)) > 0.05
-    assert np.max(np.abs(frame.acceleration)) > 0.05
+    assert frame.acceleration.shape == (8000, 3) and np.max(np.abs(frame.acceleration)) > 0.05
+    assert np.max(np.abs(frame.displacement)) > 0.05
     assert c["disturbance"] is None or not np.any(c["disturbance"])  # no pendulum moment on this vehicle
     rough = run_episode(config, model=remus)
     assert np.max(np.abs(calm.signals["theta"])) < 1e-6
