@@ -1,31 +1,43 @@
-"""Benchmark: the batched closed-loop engine against open-loop rollout and the dm_control loop, in one run.
+"""Benchmark: the batched closed-loop engine against open-loop stepping and the dm_control loop, in one run.
 
 Measured side by side (interleaved, median of --repeats), on the calibrated models, the five
-controllers in turn across the batch, 1 deg steps:
+controllers in turn across the batch, 1 deg steps; the engine's physics is ``mujoco.batch.Batch``:
 
-  realistic_100hz     realistic mode, 100 Hz control (10 physics steps per rollout call), N = 256,
-                      10 s episodes: run_batch (closed loop, recording, metrics) against ONE open-loop
-                      mujoco.rollout call of the same model, steps, N and threads.      target <= 1.1x
-  ideal_physics_rate  ideal mode, control at every physics step (one rollout call per step),
-                      N = 2048: the same comparison; the per-call overhead is the part measured.
-                                                                                        target <= 1.4x
+  realistic_100hz     realistic mode, 100 Hz control (10 physics steps per batch call), N = 256,
+                      10 s episodes: run_batch (closed loop, recording, checks; metrics apart) against
+                      ONE open-loop Batch.rollout call of the same model, steps, N and threads, which
+                      records every step's state as the engine does.                    target <= 1.1x
+  ideal_physics_rate  ideal mode, control at every physics step (one batch call per step), N = 2048:
+                      the same comparison; the per-call overhead is the part measured.  target <= 1.4x
   speedup_vs_loop     realistic mode: episodes per second per thread of run_batch on one thread
                       against the dm_control episode loop (EpisodeRunner.run).          target >= 3x
-  thread_scaling      realistic mode: run_batch on 2 threads against 1.                 target >= 1.7x
+  thread_scaling      realistic mode: run_batch on 2 threads against 1 (the batch's own pool).
+                                                                                        target >= 1.7x
+  remus100_vs_bare    REMUS 100 (issue 17), one thread: the engine's closed loop (a pitch lead, metrics
+                      apart) against bare ``mj_step(m, d, nstep)`` of the same N episodes, each in one
+                      C call from its trim; the gap split into its parts (below).       target <= 1.1x
 
 Beside speedup_vs_loop, the bound on it: bare stepping, ``mujoco.mj_step(model, data, nstep)`` in C
 on one thread with nothing recorded, of the model the engine steps (``bare_step_us``). No engine that
 steps this model with MuJoCo can cost less per step, so loop / bare (``speedup_vs_loop_bound``) is
 the largest speedup against the dm_control loop that any such engine could reach.
 
-On several threads the engine splits the episodes into one part per thread, each run start to end on
-its own thread (``SPLIT_ACROSS_THREADS``); the same figures are also measured with the earlier design,
-rollout's own thread pool stepping every episode at every control period ("pool"), side by side.
+Why ``mujoco.batch.Batch``: it replaced the engine's own ``mujoco.rollout`` backend (the state carried
+by the engine from call to call, the episodes split across Python threads by hand), measured 3-15 %
+faster with the same trajectories bit for bit (docs/batched-engine.md); that backend is gone. What is
+left to compare is the two libraries open loop (``libraries``): one Batch.rollout call against one
+mujoco.rollout call of the same N episodes, steps and threads, each recording every step's state.
 
-Each closed-loop figure is also split into the time inside rollout calls and the rest (controllers,
-recording, checks, metrics). The machine may be shared: ratios, not absolute times, carry over.
+REMUS 100's gap, each figure per physics step per episode on one thread, as a ratio to bare mj_step,
+each the median of ratios taken within one repeat (the machine's speed drifts between repeats):
+``batch_open_loop`` one Batch.rollout call for the whole episode (the library's own cost), ``per_period``
+one call per control period (10 steps) without recording, ``per_period_recorded`` the same recording
+each step's full state (what the engine asks for), ``closed_loop`` the engine. The steps between them
+are the per-call cost, the recording and the engine's Python (controllers, observations, checks).
 
-    python benchmarks/bench_batch.py [--repeats 3] [--quick] [--json]
+The machine may be shared: ratios, not absolute times, carry over.
+
+    python benchmarks/bench_batch.py [--repeats 3] [--quick] [--json] [--remus]
 """
 
 from __future__ import annotations
@@ -33,111 +45,34 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
 import time
+from pathlib import Path
 
 import mujoco
 import numpy as np
+from mujoco import batch as mj_batch
 from mujoco import rollout as mj_rollout
 
 from auvmj.sim import batch as batch_module
-from auvmj.sim.batch import FULL_PHYSICS, default_threads, run_batch
+from auvmj.sim.batch import CONTROL_SPEC, FULL_PHYSICS, default_threads, run_batch
 from auvmj.sim.episode import EpisodeRunner
 from auvmj.sim.setup import EpisodeConfig, step_config
 from auvmj.vehicle.calibration import build_model
 from controllers import CONTROLLER_IDS, make
 
-TARGETS = {"realistic_100hz": 1.1, "ideal_physics_rate": 1.4, "speedup_vs_loop": 3.0, "thread_scaling": 1.7}
+TARGETS = {"realistic_100hz": 1.1, "ideal_physics_rate": 1.4, "speedup_vs_loop": 3.0, "thread_scaling": 1.7,
+           "remus100_vs_bare": 1.1}
+REMUS_LEAD = "examples/remus100_controllers.py:Lead"  # a pitch lead stable on REMUS 100's own linear model
 
 
 def configs(mode: str, n: int, duration: float) -> list[EpisodeConfig]:
     return [step_config(make(CONTROLLER_IDS[i % len(CONTROLLER_IDS)]), math.radians(1.0), duration_s=duration,
-                          mode=mode) for i in range(n)]
-
-
-class Timed:
-    """run_batch, with the time inside rollout calls and inside the metrics counted apart."""
-
-    def __init__(self) -> None:
-        self.inside = self.metrics = 0.0
-        step, metrics = batch_module._RolloutPhysics.step, batch_module.signal_metrics
-        batch_step = batch_module._BatchPhysics.step
-
-        def timed_step(physics) -> None:
-            t0 = time.perf_counter()
-            step(physics)
-            self.inside += time.perf_counter() - t0
-
-        def timed_batch_step(physics) -> None:
-            t0 = time.perf_counter()
-            batch_step(physics)
-            self.inside += time.perf_counter() - t0
-
-        def timed_metrics(*args, **kwargs):
-            t0 = time.perf_counter()
-            out = metrics(*args, **kwargs)
-            self.metrics += time.perf_counter() - t0
-            return out
-
-        self.originals = (step, metrics, batch_step)
-        self.patched = (timed_step, timed_metrics, timed_batch_step)
-
-    def __call__(self, cfgs, model, threads: int, split: bool = True, physics: str = "rollout") -> dict[str, float]:
-        """Wall and CPU seconds of one run_batch: total, inside rollout, metrics; ``loop`` = total - metrics.
-
-        With the episodes split across threads, the time inside rollout and in the metrics is summed
-        over the threads, so it is divided by their number (an average per thread)."""
-        self.inside = self.metrics = 0.0
-        engine = (batch_module.PHYSICS, batch_module.SPLIT_ACROSS_THREADS)
-        batch_module._RolloutPhysics.step, batch_module.signal_metrics, batch_module._BatchPhysics.step = self.patched
-        batch_module.SPLIT_ACROSS_THREADS, batch_module.PHYSICS = split, physics
-        try:
-            t0, c0 = time.perf_counter(), time.process_time()
-            run_batch(cfgs, models=model, threads=threads, keep_signals=False)
-            total, cpu = time.perf_counter() - t0, time.process_time() - c0
-        finally:
-            batch_module._RolloutPhysics.step, batch_module.signal_metrics, batch_module._BatchPhysics.step = \
-                self.originals
-            batch_module.PHYSICS, batch_module.SPLIT_ACROSS_THREADS = engine
-        share = threads if split and threads > 1 and physics == "rollout" else 1
-        inside, metrics = self.inside / share, self.metrics / share
-        return {"total": total, "inside": inside, "metrics": metrics, "loop": total - metrics,
-                "cpu_loop": cpu - self.metrics}
-
-
-def open_loop(model, n: int, steps: int, threads: int) -> dict[str, float]:
-    """One rollout call of ``steps`` steps for ``n`` episodes from trim under a constant command."""
-    m = batch_module._compile(model)  # the model the engine steps (sensors and contacts off)
-    datas = [mujoco.MjData(m) for _ in range(threads)]
-    state0 = np.zeros((n, mujoco.mj_stateSize(m, FULL_PHYSICS)))
-    control = np.full((n, steps, m.nu), 0.01)
-    state = np.empty((n, steps, state0.shape[1]))
-    with mj_rollout.Rollout(nthread=threads if threads > 1 else 0) as pool:
-        t0, c0 = time.perf_counter(), time.process_time()
-        pool.rollout([m] * n, datas, state0, control, skip_checks=True, nstep=steps, state=state, sensordata=None,
-                     chunk_size=None)
-        return {"total": time.perf_counter() - t0, "cpu": time.process_time() - c0}
-
-
-def bare_stepping(model, steps: int) -> dict[str, float]:
-    """``steps`` physics steps in one ``mj_step(nstep=steps)`` call, one episode, constant command: what
-    stepping costs with no Python, recording or controller at all (the floor under any engine)."""
-    m = batch_module._compile(model)  # the model the engine steps (sensors and contacts off)
-    d = mujoco.MjData(m)
-    mujoco.mj_resetDataKeyframe(m, d, 0)
-    d.ctrl[0] = 0.01
-    t0, c0 = time.perf_counter(), time.process_time()
-    mujoco.mj_step(m, d, nstep=steps)
-    return {"total": time.perf_counter() - t0, "cpu": time.process_time() - c0}
-
-
-REMUS_LEAD = "examples/remus100_controllers.py:Lead"  # a pitch lead stable on REMUS 100's own linear model
-BATCH_WITHIN = 1.03  # mujoco.batch.Batch replaces rollout if it costs at most this much of it (issue 21)
+                        mode=mode) for i in range(n)]
 
 
 def remus_configs(n: int, duration: float) -> tuple[list[EpisodeConfig], object]:
-    from pathlib import Path
-
     from auvmj.sim.setup import vehicle_model
     from controllers import resolve
 
@@ -147,109 +82,175 @@ def remus_configs(n: int, duration: float) -> tuple[list[EpisodeConfig], object]
              for i in range(n)], vehicle_model("remus100", None, "realistic"))
 
 
-def same_trajectories(cfgs, model, threads: int) -> bool:
-    """Every recorded signal and metric of the two backends equal, bit for bit (a saturating step included)."""
-    import warnings
+class Timed:
+    """run_batch, with the time inside the physics calls and inside the metrics counted apart."""
 
-    from auvmj.sim.episode import SaturationWarning
+    def __init__(self) -> None:
+        self.inside = self.metrics = 0.0
+        step, metrics = batch_module._BatchPhysics.step, batch_module.signal_metrics
 
-    out = []
-    for physics in ("rollout", "batch"):
-        batch_module.PHYSICS = physics
+        def timed_step(physics) -> None:
+            t0 = time.perf_counter()
+            step(physics)
+            self.inside += time.perf_counter() - t0
+
+        def timed_metrics(*args, **kwargs):
+            t0 = time.perf_counter()
+            out = metrics(*args, **kwargs)
+            self.metrics += time.perf_counter() - t0
+            return out
+
+        self.originals = (step, metrics)
+        self.patched = (timed_step, timed_metrics)
+
+    def __call__(self, cfgs, model, threads: int) -> dict[str, float]:
+        """Wall and CPU seconds of one run_batch: total, inside the physics, metrics; ``loop`` = total - metrics."""
+        self.inside = self.metrics = 0.0
+        batch_module._BatchPhysics.step, batch_module.signal_metrics = self.patched
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", SaturationWarning)
-                out.append(run_batch(cfgs, models=model, threads=threads))
+            t0, c0 = time.perf_counter(), time.process_time()
+            run_batch(cfgs, models=model, threads=threads, keep_signals=False)
+            total, cpu = time.perf_counter() - t0, time.process_time() - c0
         finally:
-            batch_module.PHYSICS = "rollout"
-    a, b = out
-    return all(x.signals.keys() == y.signals.keys() and all(np.array_equal(x.signals[k], y.signals[k]) for k in x.signals)
-               and x.metrics_dict() == y.metrics_dict() and x.saturated == y.saturated
-               for x, y in zip(a.episodes, b.episodes))
+            batch_module._BatchPhysics.step, batch_module.signal_metrics = self.originals
+        return {"total": total, "inside": self.inside, "metrics": self.metrics, "loop": total - self.metrics,
+                "cpu_loop": cpu - self.metrics}
 
 
-def bare_remus(model, steps: int) -> dict[str, float]:
-    """bare_stepping for REMUS 100: from its trim keyframe with its controls (the trim thrust held), the plane
-    0.01 rad off its trim angle, the model as the engine compiles it."""
+def _trim_batch(m: mujoco.MjModel, n: int, threads: int) -> mj_batch.Batch:
+    """n simulations of ``m`` at its trim keyframe (its controls held), as the engine starts them."""
+    b = mj_batch.Batch(m, nsim=n, nthread=threads)
+    key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, batch_module.TRIM_KEYFRAME)
+    b.reset(keyframe=np.full(n, max(key, 0)), stage=int(mujoco.mjtStage.mjSTAGE_NONE))
+    return b
+
+
+def _held(b: mj_batch.Batch, n: int, steps: int) -> np.ndarray:
+    """The trim controls, the stern plane 0.01 rad off its trim, held for ``steps`` steps: (n, steps, nu)."""
+    ctrl = b.bind("ctrl").copy()
+    ctrl[:, 0] += 0.01
+    return np.ascontiguousarray(np.repeat(ctrl[:, None, :], steps, axis=1))
+
+
+def open_loop(model, n: int, steps: int, threads: int, per_call: int | None = None, record: bool = True) -> float:
+    """Wall seconds of ``n`` episodes of ``steps`` open-loop steps on ``mujoco.batch.Batch``: in one call
+    (``per_call`` None) or in calls of ``per_call`` steps, recording every step's full state or nothing."""
+    m = batch_module._compile(model)  # the model the engine steps (sensors and contacts off)
+    per = steps if per_call is None else per_call
+    b = _trim_batch(m, n, threads)
+    control = _held(b, n, per)
+    out = {FULL_PHYSICS: np.empty((n, per, mujoco.mj_stateSize(m, FULL_PHYSICS)))} if record else None
+    items = (FULL_PHYSICS,) if record else ()
+    t0 = time.perf_counter()
+    for _ in range(steps // per):
+        b.rollout(per, control, control_spec=CONTROL_SPEC, record=items, out=out)
+    return time.perf_counter() - t0
+
+
+def open_loop_rollout(model, n: int, steps: int, threads: int) -> float:
+    """The same as ``open_loop(model, n, steps, threads)`` on ``mujoco.rollout``: one call from the trim."""
     m = batch_module._compile(model)
+    b = _trim_batch(m, n, 1)
+    control = _held(b, n, steps)
     d = mujoco.MjData(m)
     batch_module.reset_to_trim(m, d)
-    d.ctrl[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "stern_plane")] += 0.01
-    t0, c0 = time.perf_counter(), time.process_time()
-    mujoco.mj_step(m, d, nstep=steps)
-    return {"total": time.perf_counter() - t0, "cpu": time.process_time() - c0}
+    state0 = np.empty(mujoco.mj_stateSize(m, FULL_PHYSICS))
+    mujoco.mj_getState(m, d, state0, FULL_PHYSICS)
+    state0 = np.ascontiguousarray(np.repeat(state0[None], n, axis=0))
+    state = np.empty((n, steps, state0.shape[1]))
+    datas = [mujoco.MjData(m) for _ in range(threads)]
+    with mj_rollout.Rollout(nthread=threads if threads > 1 else 0) as pool:
+        t0 = time.perf_counter()
+        pool.rollout([m] * n, datas, state0, control, control_spec=CONTROL_SPEC, skip_checks=True, nstep=steps,
+                     state=state, sensordata=None, chunk_size=None)
+        return time.perf_counter() - t0
 
 
-def physics_backends(repeats: int, quick: bool, threads: int) -> dict:
-    """The engine's closed loop on mujoco.rollout (today) against the same closed loop on mujoco.batch.Batch,
-    on the paper's realistic vehicle and on REMUS 100, 1 thread and ``threads``: interleaved (the order of the
-    two alternates per repeat), median; the trajectories of the two compared bit for bit; and REMUS 100's
-    closed loop against bare mj_step on it."""
-    n, duration = (4, 0.2) if quick else (128, 5.0)
-    paper = build_model(mode="realistic")
-    remus_cfg, remus = remus_configs(n, duration)
-    vehicles = {"paper": (configs("realistic", n, duration), paper), "remus100": (remus_cfg, remus)}
-    counts = sorted({1, threads})
+def bare_stepping(model, n: int, steps: int) -> float:
+    """Wall seconds of ``n`` episodes, each ``steps`` physics steps in one ``mj_step(nstep=steps)`` call from
+    its trim (one MjData each, the plane 0.01 rad off trim): stepping with no Python, recording or controller
+    at all, the floor under any engine."""
+    m = batch_module._compile(model)  # the model the engine steps (sensors and contacts off)
+    datas = [mujoco.MjData(m) for _ in range(n)]
+    for d in datas:
+        batch_module.reset_to_trim(m, d)
+        d.ctrl[0] += 0.01
+    t0 = time.perf_counter()
+    for d in datas:
+        mujoco.mj_step(m, d, nstep=steps)
+    return time.perf_counter() - t0
+
+
+def remus_gap(repeats: int, quick: bool) -> dict:
+    """REMUS 100's closed loop on one thread against bare mj_step, and the parts of the gap (module docstring)."""
+    n, duration = (4, 0.2) if quick else (64, 2.0)
+    cfgs, model = remus_configs(n, duration)
+    steps = round(duration / model.timestep)
+    per = round(0.01 / model.timestep)  # the realistic mode's 100 Hz control period
     timed = Timed()
-    for cfgs, model in vehicles.values():  # warm-up
-        timed(cfgs[:2], model, 1)
-        timed(cfgs[:2], model, 1, physics="batch")
-    rows: dict[tuple, list] = {}
-    steps = round(duration / paper.timestep)
-    for r in range(repeats):
-        for name, (cfgs, model) in vehicles.items():
-            for t in counts:
-                for physics in (("rollout", "batch") if r % 2 == 0 else ("batch", "rollout")):
-                    rows.setdefault((name, t, physics), []).append(timed(cfgs, model, t, physics=physics))
-        rows.setdefault(("remus100", "bare"), []).append(min((bare_remus(remus, steps) for _ in range(3)),
-                                                             key=lambda x: x["total"]))
+    timed(cfgs[:2], model, 1)  # warm-up
+    cases = {
+        "bare": lambda: bare_stepping(model, n, steps),
+        "batch_open_loop": lambda: open_loop(model, n, steps, 1, record=False),
+        "per_period": lambda: open_loop(model, n, steps, 1, per_call=per, record=False),
+        "per_period_recorded": lambda: open_loop(model, n, steps, 1, per_call=per),
+        "closed_loop": lambda: timed(cfgs, model, 1)["loop"],
+    }
+    times: dict[str, list[float]] = {k: [] for k in cases}
+    for r in range(max(repeats, 5 if not quick else 1)):  # at least 5: the ratios are paired within a repeat
+        order = list(cases) if r % 2 == 0 else list(cases)[::-1]
+        for k in order:
+            times[k].append(cases[k]())
     us = 1e6 / (n * steps)
-    import os
-
-    figures: dict = {"n": n, "duration_s": duration, "repeats": repeats, "within": BATCH_WITHIN,
-                     "load_average_1min": os.getloadavg()[0]}  # at the end: how shared the machine was
-    for name, (cfgs, model) in vehicles.items():
-        check = cfgs[:2] + [step_config(cfgs[0].controller, math.radians(6.0), duration_s=duration,  # saturates
-                                        mode="realistic")]
-        for t in counts:
-            rollout_us = statistics.median(x["loop"] for x in rows[(name, t, "rollout")]) * us
-            batch_us = statistics.median(x["loop"] for x in rows[(name, t, "batch")]) * us
-            cpu = (statistics.median(x["cpu_loop"] for x in rows[(name, t, "batch")])
-                   / statistics.median(x["cpu_loop"] for x in rows[(name, t, "rollout")]))
-            figures[f"{name}_{t}_thread{'s' if t > 1 else ''}"] = {
-                "rollout_us_per_step": rollout_us, "batch_us_per_step": batch_us, "batch_over_rollout": batch_us / rollout_us,
-                "cpu_batch_over_rollout": cpu, "bit_for_bit": same_trajectories(check, model, t)}
-    cases = [v for v in figures.values() if isinstance(v, dict)]
-    slower = [k for k, v in figures.items() if isinstance(v, dict) and v["batch_over_rollout"] > BATCH_WITHIN]
-    unequal = [k for k, v in figures.items() if isinstance(v, dict) and not v["bit_for_bit"]]
-    figures["measured_choice"] = "batch" if cases and not slower and not unequal else "rollout"
-    figures["why"] = ("within {:.0%} or faster everywhere, trajectories bit for bit".format(BATCH_WITHIN - 1)
-                      if figures["measured_choice"] == "batch" else
-                      "; ".join(([f"slower than {BATCH_WITHIN:g}x rollout on {', '.join(slower)}"] if slower else [])
-                                + ([f"trajectories differ on {', '.join(unequal)}"] if unequal else [])))
-    figures["engine_uses"] = batch_module.PHYSICS
-    bare_us = statistics.median(x["total"] for x in rows[("remus100", "bare")]) * 1e6 / steps
-    one = figures["remus100_1_thread"][f"{batch_module.PHYSICS}_us_per_step"]
-    figures["remus100_vs_bare"] = {"closed_loop_us_per_step": one, "bare_mj_step_us": bare_us, "ratio": one / bare_us,
-                                   "target": 1.1}
-    return figures
+    out = {"n": n, "duration_s": duration, "steps_per_call": per, "repeats": len(times["bare"]),
+           "target": TARGETS["remus100_vs_bare"]}
+    for k, v in times.items():
+        out[k] = {"us_per_step": statistics.median(v) * us,
+                  "ratio_to_bare": statistics.median(a / b for a, b in zip(v, times["bare"]))}
+    out["ratio"] = out["closed_loop"]["ratio_to_bare"]
+    return out
 
 
-def print_backends(f: dict) -> None:
-    print(f"physics backends, the engine's closed loop (metrics apart), N = {f['n']}, {f['duration_s']:g} s episodes, "
-          f"median of {f['repeats']} interleaved, us per physics step per episode (load average "
-          f"{f['load_average_1min']:.1f} at the end):")
-    for key, v in f.items():
-        if isinstance(v, dict) and "batch_over_rollout" in v:
-            print(f"  {key:<20} mujoco.rollout {v['rollout_us_per_step']:.3f}, mujoco.batch.Batch {v['batch_us_per_step']:.3f}:"
-                  f" {v['batch_over_rollout']:.3f}x (CPU {v['cpu_batch_over_rollout']:.3f}x), "
-                  f"{'bit for bit' if v['bit_for_bit'] else 'NOT bit for bit'}")
-    print(f"  measured choice: {f['measured_choice']} ({f['why']}); the engine uses {f['engine_uses']}"
-          + ("" if f["measured_choice"] == f["engine_uses"] else " (this run disagrees with the committed choice)"))
-    r = f["remus100_vs_bare"]
-    print(f"REMUS 100, closed loop on one thread {r['closed_loop_us_per_step']:.3f} us per physics step against bare "
-          f"mj_step(nstep) on it {r['bare_mj_step_us']:.3f}: {r['ratio']:.2f}x (target <= {r['target']}x: "
+def libraries(repeats: int, quick: bool, threads: int) -> dict:
+    """One open-loop Batch.rollout call against one mujoco.rollout call, the same episodes, steps and threads."""
+    n, duration = (4, 0.2) if quick else (128, 2.0)
+    paper = build_model(mode="realistic")
+    _, remus = remus_configs(1, duration)
+    out = {"n": n, "duration_s": duration}
+    for name, model in (("paper", paper), ("remus100", remus)):
+        steps = round(duration / model.timestep)
+        for t in sorted({1, threads}):
+            rows = {"batch": [], "rollout": []}
+            for r in range(repeats):
+                for k in (("batch", "rollout") if r % 2 == 0 else ("rollout", "batch")):
+                    rows[k].append(open_loop(model, n, steps, t) if k == "batch" else open_loop_rollout(model, n, steps, t))
+            out[f"{name}_{t}_thread{'s' if t > 1 else ''}"] = {
+                "batch_us_per_step": statistics.median(rows["batch"]) * 1e6 / (n * steps),
+                "rollout_us_per_step": statistics.median(rows["rollout"]) * 1e6 / (n * steps),
+                "batch_over_rollout": statistics.median(a / b for a, b in zip(rows["batch"], rows["rollout"]))}
+    return out
+
+
+def print_remus(r: dict) -> None:
+    print(f"REMUS 100, one thread, N = {r['n']}, {r['duration_s']:g} s episodes, median of {r['repeats']} interleaved "
+          "(ratios paired within each repeat), us per physics step per episode:")
+    labels = {"bare": "bare mj_step(nstep), one call per episode", "batch_open_loop": "Batch.rollout, one call",
+              "per_period": f"Batch.rollout, a call per {r['steps_per_call']} steps",
+              "per_period_recorded": "  the same, recording each step's state",
+              "closed_loop": "the engine's closed loop (metrics apart)"}
+    for key, label in labels.items():
+        print(f"  {label:<44} {r[key]['us_per_step']:7.3f}  {r[key]['ratio_to_bare']:.3f}x")
+    print(f"  closed loop / bare mj_step: {r['ratio']:.2f}x (target <= {r['target']}x: "
           f"{'met' if r['ratio'] <= r['target'] else 'NOT met'})")
+
+
+def print_libraries(f: dict) -> None:
+    print(f"open loop, one call, N = {f['n']}, {f['duration_s']:g} s, recording every step's state: "
+          "mujoco.batch.Batch (the engine's physics) against mujoco.rollout, us per physics step per episode:")
+    for key, v in f.items():
+        if isinstance(v, dict):
+            print(f"  {key:<20} Batch {v['batch_us_per_step']:.3f}, rollout {v['rollout_us_per_step']:.3f}: "
+                  f"{v['batch_over_rollout']:.3f}x")
 
 
 def main() -> None:
@@ -260,119 +261,114 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None, help="default: the machine's cores (at least 2 "
                         "are used for the scaling figure)")
     parser.add_argument("--json", action="store_true")
-    parser.add_argument("--backends", action="store_true", help="only the physics backends (mujoco.rollout against "
-                        "mujoco.batch.Batch) and REMUS 100 against bare mj_step")
+    parser.add_argument("--remus", action="store_true", help="only REMUS 100's closed loop against bare mj_step "
+                        "and the parts of the gap")
     args = parser.parse_args()
     threads = args.threads or default_threads()
     q = args.quick
     if q:
         args.repeats = 1
-    if args.backends:
-        f = physics_backends(args.repeats, q, max(2, threads))
-        print(json.dumps(f, indent=2)) if args.json else print_backends(f)
+    if args.remus:
+        f = remus_gap(args.repeats, q)
+        print(json.dumps(f, indent=2)) if args.json else print_remus(f)
         return
     real_n, real_dur = (8, 0.2) if q else (256, 10.0)
     ideal_n, ideal_dur = (8, 0.1) if q else (2048, 2.0)
     loop_dur = real_dur
     realistic, ideal = build_model(mode="realistic"), build_model(mode="ideal")
     dt = realistic.timestep
+    real_steps, ideal_steps = round(real_dur / dt), round(ideal_dur / dt)
     real_cfg, ideal_cfg = configs("realistic", real_n, real_dur), configs("ideal", ideal_n, ideal_dur)
     runner = EpisodeRunner(configs("realistic", 1, loop_dur)[0], model=realistic)
     timed = Timed()
     timed(real_cfg[:8], realistic, 1)  # warm-up
     runner.run()
+    two = max(2, threads)
 
-    rows: dict[str, list] = {k: [] for k in ("real", "real_pool", "real_open", "real_1", "real_open_1", "ideal",
-                                             "ideal_pool", "ideal_open", "loop", "bare")}
+    rows: dict[str, list] = {k: [] for k in ("real", "real_open", "real_1", "real_open_1", "ideal", "ideal_open",
+                                             "loop", "bare")}
     for _ in range(args.repeats):  # interleaved, so that a noisy machine hits all of them alike
-        rows["real"].append(timed(real_cfg, realistic, threads))
-        rows["real_pool"].append(timed(real_cfg, realistic, threads, split=False))
-        rows["real_open"].append(open_loop(realistic, real_n, int(round(real_dur / dt)), threads))
+        rows["real"].append(timed(real_cfg, realistic, two))
+        rows["real_open"].append({"total": open_loop(realistic, real_n, real_steps, two)})
         rows["real_1"].append(timed(real_cfg, realistic, 1))
-        rows["real_open_1"].append(open_loop(realistic, real_n, int(round(real_dur / dt)), 1))
-        rows["ideal"].append(timed(ideal_cfg, ideal, threads))
-        rows["ideal_pool"].append(timed(ideal_cfg, ideal, threads, split=False))
-        rows["ideal_open"].append(open_loop(ideal, ideal_n, int(round(ideal_dur / dt)), threads))
+        rows["real_open_1"].append({"total": open_loop(realistic, real_n, real_steps, 1)})
+        rows["ideal"].append(timed(ideal_cfg, ideal, two))
+        rows["ideal_open"].append({"total": open_loop(ideal, ideal_n, ideal_steps, two)})
         t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(3):
             runner.run()
         rows["loop"].append({"total": (time.perf_counter() - t0) / 3, "cpu": (time.process_time() - c0) / 3})
-        rows["bare"].append(min((bare_stepping(realistic, round(loop_dur / dt)) for _ in range(3)),
-                                key=lambda r: r["total"]))
+        rows["bare"].append({"total": min(bare_stepping(realistic, 1, round(loop_dur / dt)) for _ in range(3))})
 
-    def med(key: str, part: str | None = None) -> float:
-        return statistics.median(r if part is None else r[part] for r in rows[key])
+    def med(key: str, part: str = "total") -> float:
+        return statistics.median(r[part] for r in rows[key])
 
-    real_steps, ideal_steps = real_n * round(real_dur / dt), ideal_n * round(ideal_dur / dt)
-
-    def figures(closed: str, opened: str, steps: int, n: int, duration: float) -> dict:
-        us = 1e6 / steps
+    def figures(closed: str, opened: str, n: int, steps: int, duration: float) -> dict:
+        us = 1e6 / (n * steps)
         return {
             "n": n, "duration_s": duration,
             "us_per_step_closed_loop": med(closed, "loop") * us,
-            "us_per_step_inside_rollout": med(closed, "inside") * us,
+            "us_per_step_inside_physics": med(closed, "inside") * us,
             "us_per_step_metrics": med(closed, "metrics") * us,
-            "us_per_step_open_loop": med(opened, "total") * us,
-            "ratio_to_rollout": med(closed, "loop") / med(opened, "total"),
-            "ratio_to_rollout_with_metrics": med(closed, "total") / med(opened, "total"),
-            "cpu_ratio_to_rollout": med(closed, "cpu_loop") / med(opened, "cpu"),
+            "us_per_step_open_loop": med(opened) * us,
+            "ratio_to_open_loop": med(closed, "loop") / med(opened),
+            "ratio_to_open_loop_with_metrics": med(closed) / med(opened),
         }
 
-    loop_us = 1e6 * med("loop", "total") / round(loop_dur / dt)
+    loop_us = 1e6 * med("loop") / round(loop_dur / dt)
     loop_cpu_us = 1e6 * med("loop", "cpu") / round(loop_dur / dt)
-    bare_us = 1e6 * med("bare", "total") / round(loop_dur / dt)
-    one = figures("real_1", "real_open_1", real_steps, real_n, real_dur)
+    bare_us = 1e6 * med("bare") / round(loop_dur / dt)
+    one = figures("real_1", "real_open_1", real_n, real_steps, real_dur)
     result = {
-        "threads": threads,
-        "realistic_100hz": figures("real", "real_open", real_steps, real_n, real_dur),
+        "threads": two,
+        "physics": "mujoco.batch.Batch",
+        "realistic_100hz": figures("real", "real_open", real_n, real_steps, real_dur),
         "realistic_100hz_1_thread": one,
-        "ideal_physics_rate": figures("ideal", "ideal_open", ideal_steps, ideal_n, ideal_dur),
-        "pool": {  # the earlier design (rollout's thread pool, all episodes per call), same runs
-            "realistic_100hz": figures("real_pool", "real_open", real_steps, real_n, real_dur),
-            "ideal_physics_rate": figures("ideal_pool", "ideal_open", ideal_steps, ideal_n, ideal_dur),
-            "thread_scaling": med("real_1", "loop") / med("real_pool", "loop"),
-        },
+        "ideal_physics_rate": figures("ideal", "ideal_open", ideal_n, ideal_steps, ideal_dur),
         "loop_us_per_step": loop_us,
         # episodes per second per thread, metrics included on both sides (the loop computes them too)
         "speedup_vs_loop": loop_us / (one["us_per_step_closed_loop"] + one["us_per_step_metrics"]),
         # the same in CPU seconds (metrics included on both sides), less sensitive to a shared machine
-        "cpu_speedup_vs_loop": loop_cpu_us * real_steps
-        / (1e6 * (med("real_1", "cpu_loop") + med("real_1", "metrics"))),
+        "cpu_speedup_vs_loop": loop_cpu_us * real_n * real_steps / (1e6 * (med("real_1", "cpu_loop")
+                                                                           + med("real_1", "metrics"))),
         "thread_scaling": med("real_1", "loop") / med("real", "loop"),
         # the floor: bare mj_step(nstep) in C, one thread, nothing recorded; and the speedup it allows
         "bare_step_us": bare_us,
         "speedup_vs_loop_bound": loop_us / bare_us,
         "repeats": args.repeats,
-        "physics_backends": physics_backends(args.repeats, q, max(2, threads)),
+        "libraries": libraries(args.repeats, q, two),
+        "remus100_vs_bare": remus_gap(args.repeats, q),
+        "load_average_1min": os.getloadavg()[0],  # at the end: how shared the machine was
     }
     if args.json:
         print(json.dumps(result, indent=2))
         return
-    print(f"median of {args.repeats}, {threads} threads, us per physics step per episode "
+    print(f"median of {args.repeats}, {two} threads, physics on mujoco.batch.Batch, us per physics step per episode "
           "(closed loop = run_batch without the metrics, which are listed apart)")
-    for key, label in (("realistic_100hz", "realistic, 100 Hz"), ("pool.realistic_100hz", "  same, pool"),
-                       ("realistic_100hz_1_thread", "  same, 1 thread"), ("ideal_physics_rate", "ideal, 1 kHz"),
-                       ("pool.ideal_physics_rate", "  same, pool")):
-        f = result["pool"][key[5:]] if key.startswith("pool.") else result[key]
-        print(f"{label:<18} N = {f['n']:>4}, {f['duration_s']:g} s: closed loop {f['us_per_step_closed_loop']:.3f} "
-              f"(inside rollout {f['us_per_step_inside_rollout']:.3f}; metrics {f['us_per_step_metrics']:.3f}), "
-              f"open-loop rollout {f['us_per_step_open_loop']:.3f}: {f['ratio_to_rollout']:.2f}x "
-              f"({f['ratio_to_rollout_with_metrics']:.2f}x with metrics, CPU time {f['cpu_ratio_to_rollout']:.2f}x)")
+    for key, label in (("realistic_100hz", f"realistic, 100 Hz, {two} threads"), ("realistic_100hz_1_thread",
+                       "  same, 1 thread"), ("ideal_physics_rate", f"ideal, 1 kHz, {two} threads")):
+        f = result[key]
+        print(f"{label:<28} N = {f['n']:>4}, {f['duration_s']:g} s: closed loop {f['us_per_step_closed_loop']:.3f} "
+              f"(inside the physics {f['us_per_step_inside_physics']:.3f}; metrics {f['us_per_step_metrics']:.3f}), "
+              f"open loop in one call {f['us_per_step_open_loop']:.3f}: {f['ratio_to_open_loop']:.2f}x "
+              f"({f['ratio_to_open_loop_with_metrics']:.2f}x with metrics)")
     print(f"dm_control loop, realistic, one episode: {loop_us:.3f} us per physics step; speedup in CPU time "
           f"{result['cpu_speedup_vs_loop']:.2f}x")
     print(f"bare stepping, mj_step(nstep) in C, one thread, nothing recorded: {bare_us:.3f} us per physics step; "
           f"the dm_control loop costs {result['speedup_vs_loop_bound']:.2f}x that, the most any engine stepping "
           f"this model could gain on it")
-    print(f"thread scaling with the pool instead: {result['pool']['thread_scaling']:.2f}x")
     r, i = result["realistic_100hz"], result["ideal_physics_rate"]
-    headline = {"realistic_100hz": r["ratio_to_rollout"], "ideal_physics_rate": i["ratio_to_rollout"],
-               "speedup_vs_loop": result["speedup_vs_loop"], "thread_scaling": result["thread_scaling"]}
+    headline = {"realistic_100hz": r["ratio_to_open_loop"], "ideal_physics_rate": i["ratio_to_open_loop"],
+                "speedup_vs_loop": result["speedup_vs_loop"], "thread_scaling": result["thread_scaling"],
+                "remus100_vs_bare": result["remus100_vs_bare"]["ratio"]}
     for key, value in headline.items():
         target = TARGETS[key]
-        upper = key in ("realistic_100hz", "ideal_physics_rate")
+        upper = key in ("realistic_100hz", "ideal_physics_rate", "remus100_vs_bare")
         met = value <= target if upper else value >= target
         print(f"  {key:<20} {value:6.2f}x  (target {'<=' if upper else '>='} {target}x: {'met' if met else 'NOT met'})")
-    print_backends(result["physics_backends"])
+    print_libraries(result["libraries"])
+    print_remus(result["remus100_vs_bare"])
+    print(f"load average at the end: {result['load_average_1min']:.1f}")
 
 
 if __name__ == "__main__":

@@ -173,7 +173,7 @@ def sets_by_controller(sets: dict[str, dict[str, float]], refs: list[str]) -> di
 
 def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--engine", choices=("batch", "loop"), default="batch",
-                        help="batch: all episodes together on mujoco.rollout (default); loop: the dm_control loop, "
+                        help="batch: all episodes together on mujoco.batch.Batch (default); loop: the dm_control loop, "
                              "one episode after another")
     parser.add_argument("--threads", type=int, default=None, metavar="N",
                         help="threads of the batched engine (default: the machine's cores)")

@@ -1,4 +1,4 @@
-"""N closed-loop episodes at once: physics in C by ``mujoco.rollout``, controllers in one numpy update.
+"""N closed-loop episodes at once: physics in C by ``mujoco.batch.Batch``, controllers in one numpy update.
 
 The batched twin of :class:`auvmj.sim.episode.EpisodeRunner`, with the same names for the same
 things: an episode is an :class:`~auvmj.sim.episode.EpisodeConfig` (a controller and its scenario: the
@@ -9,49 +9,40 @@ is an :class:`~auvmj.sim.episode.Episode` with the same physics-rate ``signals``
 
 How one batch runs (:func:`run_batch`):
 
-- Episodes are grouped by what ``rollout`` needs to step them together: the same state size, number
-  of controls, physics timestep and substeps (so ideal and realistic models, and each control rate,
-  form their own groups). Within a group each episode may have its own model (rollout takes one
-  model per episode) and its own duration (the batch runs to the longest; the shorter ones stop
-  being recorded and checked at their own end).
-- Threads (``threads``, default: the machine's cores): the episodes of a group are split into
-  ``threads`` parts, and each part runs start to end on its own Python thread, with its own
-  ``mujoco.rollout.Rollout`` (no pool: rollout steps on the calling thread, with the GIL released) and
-  its own controllers. Episodes do not interact, so the parts never wait for one another; only their
-  short numpy updates take turns on the GIL. (Rollout's own thread pool, one pool call per control
-  period for the whole group, synchronises every thread at every period and cost 1.3x to 1.6x the
-  open-loop rollout on 2 threads: ``benchmarks/bench_batch.py`` measures both.)
+- Episodes are grouped by what one ``Batch`` steps together: one vehicle structure (the same state
+  size, number of controls and of degrees of freedom), physics timestep and substeps (so ideal and
+  realistic models, and each control rate, form their own groups). Within a group each episode may
+  have its own model (``Batch.set_models``) and its own duration (the batch runs to the longest; the
+  shorter ones leave it at their own end).
+- Physics: ``mujoco.batch.Batch`` (MuJoCo 4.2) keeps every episode's integration state (the solver's
+  warm start included) and steps them on its own thread pool (``threads``, default: the machine's
+  cores), bit-identical to a loop over one ``MjData`` per episode at any thread count. One
+  ``Batch.rollout`` call per control period of ``substeps`` physics steps under the held command,
+  recording each step's full physics state (``mjSTATE_FULLPHYSICS``: time, qpos, qvel, act, ...).
+  It replaced the engine's own ``mujoco.rollout`` backend (the state carried from call to call by
+  the engine, the episodes split across Python threads by hand): measured side by side it was
+  3-15 % faster with the same trajectories bit for bit (docs/batched-engine.md).
 - From the trim, as the loop: each episode starts from its model's ``trim`` keyframe with the
   keyframe's controls, held in every chunk (a propeller's trim thrust); pitch and plane are measured
   from the keyframe's angles and the command is sent about the plane's (:func:`trim_angles`, both 0
   for the paper's vehicle, which trims level), so REMUS 100's trajectories are the loop's bit for bit.
-- One rollout call per control period of ``substeps`` physics steps, from the
-  full physics state (``mjSTATE_FULLPHYSICS``: time, qpos, qvel, act, ...) each episode ended the
-  previous period with, under the command held over the period. Between calls, one vectorised
-  update of all controllers (:class:`controllers.bank.DiscreteControllerBank`) on the observations
-  of that state: pitch and pitch rate, the reference from the state's time.
-- What rollout does not carry across calls, measured against the dm_control loop
-  (``tests/sim/test_batch.py``, docs/batched-engine.md): the constraint solver's warm start
-  (``qacc_warmstart``) is not part of the state, and rollout zeroes it at the start of every call;
-  it matters only while a constraint (the stern plane's end stop) is active. With the current models
-  no constraint ever becomes active (the plane reaches its stop but does not press into it), and
-  trajectories equal the loop's bit for bit; with the earlier pid servo, whose plane pressed past its
-  stop for most of a saturated run, the difference was at most 2.2e-16 rad over 10 s. Rollout's
-  ``sensordata`` is computed inside each step before integration, one step behind the returned
-  state, so the engine reads the observations from the state itself (the sensors are joint
-  positions and velocities). Models in one call must have the same sizes, hence the groups.
-- Observations are taken from the state, so the models are compiled without the sensor-history
-  buffers the loop's recorder uses (which change neither the sensors nor the motion), and with
-  MuJoCo's sensor and contact stages disabled (:data:`UNUSED_STAGES`; no geom collides).
+- Between calls, one vectorised update of all controllers
+  (:class:`controllers.bank.DiscreteControllerBank`) on the observations of the state: pitch and
+  pitch rate (through a scenario's sensor model), the reference from the state's time. The
+  observations are read from the recorded state (the sensors are joint positions and velocities),
+  so the engine's models are compiled without the sensor-history buffers the loop's recorder uses
+  (which change neither the sensors nor the motion), and with MuJoCo's sensor and contact stages
+  disabled (:data:`UNUSED_STAGES`; no geom collides). Trajectories equal the dm_control loop's bit
+  for bit (``tests/sim/test_batch.py``).
 
-Divergence is judged per episode from its own state, because MuJoCo's warning counters live in each
-thread's data, not per episode: a non-finite state or command, a pitch rate beyond
-:data:`~auvmj.sim.physics.DIVERGED_PITCH_RATE` at the end of a control period (where the loop checks
-it), or time that does not advance by exactly one timestep per step (MuJoCo resets the data after a
-bad-acceleration warning, and rollout repeats the state of an episode that warned for the rest of
-the call; a reset in an episode's very first step is invisible, as it returns the state it started
-from, and the next one is seen). That episode stops with a :class:`~auvmj.errors.PhysicsError` naming its
-index, time and state (``BatchResult.errors``); the others go on.
+Divergence is judged per episode from its own state: a non-finite state or command, a pitch rate
+beyond :data:`~auvmj.sim.physics.DIVERGED_PITCH_RATE` at the end of a control period (where the loop
+checks it), or time that does not advance by exactly one timestep per step (MuJoCo resets the data
+after a bad-acceleration warning, and the batch repeats the last record of a simulation that warned
+for the rest of the call; a reset in an episode's very first step is invisible, as it returns the
+state it started from, and the next one is seen). That episode stops with a
+:class:`~auvmj.errors.PhysicsError` naming its index, time and state (``BatchResult.errors``); the
+others go on.
 
 Memory: per episode, ``8 * (steps + 1)`` bytes for each recorded physics-rate field
 (``record``, default theta, q and delta; theta is always kept) plus 8 bytes per control step for the
@@ -59,29 +50,22 @@ commands; one time vector per group. Groups are split into sub-batches of at mos
 :data:`MAX_BATCH_BYTES` of recording, so the working memory is bounded whatever N; with
 ``keep_signals=False`` only the metrics are kept, so a campaign of any length stays within that bound.
 
-MuJoCo 4.2's ``mujoco.batch.Batch`` (many simulations of one model on its own thread pool, the states
-kept inside it) is the other backend (``PHYSICS = "batch"``, ``_BatchPhysics``): the same trajectories
-bit for bit, measured side by side against rollout by ``benchmarks/bench_batch.py``; the engine keeps
-rollout, as that measurement found (docs/batched-engine.md).
-
-A backend seam: a sub-batch's physics is ``_RolloutPhysics``: a state array (N, nstate) and a
-control chunk (N, substeps, nu) in, states (N, substeps, nstate) out. A GPU batch simulator (MuJoCo
-Warp) takes the same arrays; ``exogenous`` (see :func:`run_batch`) is where per-episode extra controls
-such as a disturbance motor's moment are written into the chunk before each call.
+A seam: a sub-batch's physics (:class:`_BatchPhysics`) takes a control chunk (N, substeps, nu) and
+gives the states (N, substeps, nstate); a GPU batch simulator (MuJoCo Warp) takes the same arrays.
+``exogenous`` (see :func:`run_batch`) is where per-episode extra controls such as a disturbance
+motor's moment are written into the chunk before each call.
 """
 
 from __future__ import annotations
 
 import math
 import os
-import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 from mujoco import batch as mj_batch
-from mujoco import rollout as mj_rollout
 
 from auvmj.errors import AuvmjError, InputError, PhysicsError
 from auvmj.linear.metrics import signal_metrics
@@ -95,6 +79,7 @@ from auvmj.sim.physics import (
     PITCH_JOINT,
     RECORD_FIELDS,
     TRIM_KEYFRAME,
+    check_timestep,
 )
 from auvmj.sim.sensors import sensor_law
 from auvmj.sim.setup import EpisodeConfig, conditions, model_for
@@ -110,16 +95,7 @@ MAX_BATCH_BYTES = 512 * 2**20
 RECORDABLE = ("theta", "q", "delta")
 # The task's reference switches at t >= step_time - REFERENCE_EPS (PitchStep.reference).
 REFERENCE_EPS = 1e-12
-# How threads share a batch: True, each thread runs its own part of the episodes start to end (see
-# the module docstring); False, one rollout thread pool steps every episode at every control period
-# (the earlier design, kept so that benchmarks/bench_batch.py can measure the two side by side).
-SPLIT_ACROSS_THREADS = True
-# What steps the physics: "rollout" (mujoco.rollout, the state carried from call to call by the engine,
-# threads as SPLIT_ACROSS_THREADS says) or "batch" (mujoco.batch.Batch, MuJoCo 4.2: the batch keeps the
-# states and steps them on its own pool). benchmarks/bench_batch.py measures the two side by side.
-PHYSICS = "batch"
-
-# A hook that writes per-episode extra controls into a control chunk before each rollout call:
+# A hook that writes per-episode extra controls into a control chunk before each physics call:
 # ``exogenous(indices, k, chunk)`` with the episodes' indices in the batch (N,), the control step k
 # and the chunk (N, substeps, nu), whose stern-plane column already holds the commands (rad from the
 # trim angle: the engine adds the trim after the hook, as the loop adds it to what its hook returns).
@@ -256,6 +232,10 @@ def _prepare(configs: Sequence[EpisodeConfig], models) -> list[_Prepared]:
             raise InputError(f"episode {i}: the batched engine does not run {why}: run it with engine = 'loop'")
         if id(model) not in compiled:
             compiled[id(model)] = _compile(model)
+            try:  # the loop's check (sim.environment): a timestep its stern-plane hinge cannot take
+                check_timestep(compiled[id(model)])
+            except InputError as exc:
+                raise InputError(f"episode {i}: {exc}") from None
         m = compiled[id(model)]
         dt = float(m.opt.timestep)
         rate = config.control_rate_hz or default_control_rate_hz(config.mode, dt)
@@ -279,14 +259,18 @@ def _prepare(configs: Sequence[EpisodeConfig], models) -> list[_Prepared]:
     return out
 
 
-class _Starts:
-    """Where the episodes of a sub-batch start and what they are measured from, as the loop's reset.
+class _BatchPhysics:
+    """The physics of one sub-batch on ``mujoco.batch.Batch`` (MuJoCo 4.2): the batch keeps each
+    episode's whole integration state (warm start included) between calls, and steps them on its own
+    thread pool. One batch per sub-batch: its episodes' models share one structure (the group key), each
+    episode on its own model where they differ (``set_models``).
 
-    Per episode: the full-physics state at the trim keyframe (with a scenario's [initial] pitch and
-    rate), the keyframe's pitch and plane angles (rad; 0 for the paper's vehicle, which trims level) and
-    its controls (the plane at its trim angle, a propeller at its trim thrust), held in every chunk."""
+    Where the episodes start and what they are measured from, as the loop's reset, per episode: the
+    full-physics state at the trim keyframe (with a scenario's [initial] pitch and rate), the keyframe's
+    pitch and plane angles (rad; 0 for the paper's vehicle, which trims level) and its controls (the
+    plane at its trim angle, a propeller at its trim thrust), held in every chunk."""
 
-    def __init__(self, models: list[mujoco.MjModel], substeps: int, initial: list | None) -> None:
+    def __init__(self, models: list[mujoco.MjModel], threads: int, substeps: int, initial: list | None = None):
         m = models[0]
         self.substeps = substeps
         self.nstate = mujoco.mj_stateSize(m, FULL_PHYSICS)
@@ -311,62 +295,6 @@ class _Starts:
                 self.initial[e, idx["q"]] = math.radians(init.rate_deg_s)
         # any vehicle trimmed off zero: its pitch and plane are measured from the trim, its command sent about it
         self.trimmed = bool(self.trim_pitch.any() or self.trim_plane.any())
-
-    def _keep(self, keep: np.ndarray) -> None:
-        self.trim_pitch, self.trim_plane, self.trim_ctrl = self.trim_pitch[keep], self.trim_plane[keep], self.trim_ctrl[keep]
-
-    def _buffers(self, n: int) -> None:
-        self.state = np.empty((n, self.substeps, self.nstate))
-        self.control = np.ascontiguousarray(np.repeat(self.trim_ctrl[:, None, :], self.substeps, axis=1))
-
-
-class _RolloutPhysics(_Starts):
-    """The physics of one sub-batch on ``mujoco.rollout``: a state per episode, carried from call to call.
-
-    Every array handed to rollout is exactly shaped and contiguous (``skip_checks=True`` requires it
-    and saves the wrapper's checks on every call); the buffers are allocated once and rebuilt only
-    when episodes leave the batch (:meth:`select`). No sensordata is asked for (the observations
-    come from the state), so rollout copies none."""
-
-    def __init__(self, pool: mj_rollout.Rollout, models: list[mujoco.MjModel], threads: int, substeps: int,
-                 initial: list | None = None):
-        super().__init__(models, substeps, initial)
-        self.pool, self.threads = pool, max(1, threads)
-        self.datas = [mujoco.MjData(models[0]) for _ in range(self.threads)]
-        self._allocate(models, self.initial.copy())
-
-    def _allocate(self, models: list[mujoco.MjModel], state0: np.ndarray) -> None:
-        self.models = models
-        self.state0 = np.ascontiguousarray(state0)
-        self.previous = np.empty_like(self.state0)  # the state0 of the last call (double-buffered)
-        self._buffers(len(models))
-        # rollout's own chunking (n / (10 threads) episodes per job): on a shared machine the small jobs
-        # keep both threads busy when one is descheduled; one job per thread measured no faster here.
-        self.chunk_size = None
-
-    def select(self, keep: np.ndarray) -> None:
-        """Keep only the episodes where the boolean array ``keep`` is true."""
-        self._keep(keep)
-        self._allocate([m for m, k in zip(self.models, keep) if k], self.state0[keep])
-
-    def step(self) -> None:
-        """Advance every episode ``substeps`` steps under ``control``; ``state`` gets the states after each."""
-        self.pool.rollout(self.models, self.datas, self.state0, self.control, control_spec=CONTROL_SPEC,
-                          skip_checks=True, nstep=self.substeps, state=self.state, sensordata=None,
-                          chunk_size=self.chunk_size)
-        np.copyto(self.previous, self.state[:, -1, :])
-        self.state0, self.previous = self.previous, self.state0
-
-
-class _BatchPhysics(_Starts):
-    """The physics of one sub-batch on ``mujoco.batch.Batch`` (MuJoCo 4.2): the batch keeps each
-    episode's whole integration state (warm start included) between calls, and steps them on its own
-    thread pool. One batch per sub-batch: its episodes' models share one structure (the group key), each
-    episode on its own model where they differ (``set_models``)."""
-
-    def __init__(self, models: list[mujoco.MjModel], threads: int, substeps: int, initial: list | None = None):
-        super().__init__(models, substeps, initial)
-        m = models[0]
         self.batch = mj_batch.Batch(m, nsim=len(models), nthread=max(1, threads))
         if any(me is not m for me in models):
             self.batch.set_models(models)
@@ -375,7 +303,6 @@ class _BatchPhysics(_Starts):
         self.batch.reset(keyframe=np.array(keys), stage=int(mujoco.mjtStage.mjSTAGE_NONE))
         if any(k < 0 for k in keys):
             self.batch.bind("ctrl")[np.array(keys) < 0] = 0.0
-        idx = _state_index(m)
         qpos, qvel = self.batch.bind("qpos"), self.batch.bind("qvel")
         qpos[:, idx["theta"] - 1] = self.initial[:, idx["theta"]]  # a scenario's [initial] pitch and rate
         qvel[:, idx["q"] - 1 - m.nq] = self.initial[:, idx["q"]]
@@ -383,6 +310,14 @@ class _BatchPhysics(_Starts):
         self.state0 = self.initial.copy()
         self.previous = self.state0
         self._buffers(len(models))
+
+    def _keep(self, keep: np.ndarray) -> None:
+        self.trim_pitch, self.trim_plane = self.trim_pitch[keep], self.trim_plane[keep]
+        self.trim_ctrl = self.trim_ctrl[keep]
+
+    def _buffers(self, n: int) -> None:
+        self.state = np.empty((n, self.substeps, self.nstate))
+        self.control = np.ascontiguousarray(np.repeat(self.trim_ctrl[:, None, :], self.substeps, axis=1))
 
     def select(self, keep: np.ndarray) -> None:
         """Keep only the episodes where the boolean array ``keep`` is true."""
@@ -472,21 +407,15 @@ class _Conditions:
         return np.where(perfect, theta, theta_m), np.where(perfect, q, q_m)
 
 
-class _Stopped(Exception):
-    """A part of a batch stopped because the caller was interrupted or another part failed."""
-
-
-def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, ...], keep_signals: bool,
-                   exogenous: Exogenous | None, tick: Callable[[int], None],
-                   stop: threading.Event | None = None) -> tuple[dict, dict]:
+def _run_sub_batch(eps: list[_Prepared], threads: int, record: tuple[str, ...], keep_signals: bool,
+                   exogenous: Exogenous | None, tick: Callable[[int], None]) -> tuple[dict, dict]:
     """Run episodes of one group together; return ({index: Episode}, {index: PhysicsError}).
 
     Episodes that end (their duration) or diverge leave the batch at once, so the rest step alone."""
     n_ep, n, dt = len(eps), eps[0].substeps, eps[0].timestep
     starts = [e.task.initial if e.task is not None else None for e in eps]
     models = [e.mj_model for e in eps]
-    physics = (_BatchPhysics(models, threads, n, initial=starts) if pool is None
-               else _RolloutPhysics(pool, models, threads, n, initial=starts))
+    physics = _BatchPhysics(models, threads, n, initial=starts)
     idx = _state_index(eps[0].mj_model)
     act = mujoco.mj_name2id(eps[0].mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, ACTUATOR)
     lengths = np.array([e.control_steps for e in eps])
@@ -518,8 +447,6 @@ def _run_sub_batch(pool, eps: list[_Prepared], threads: int, record: tuple[str, 
     cols = {name: idx[name] for name in record}
     i_theta, i_q = idx["theta"], idx["q"]
     for k in range(k_max):
-        if stop is not None and stop.is_set():
-            raise _Stopped
         state0 = physics.state0
         theta = state0[:, i_theta]
         if trimmed:  # as PitchPhysics.pitch(): from the trim where there is one
@@ -643,7 +570,7 @@ def run_batch(
     """Run the episodes ``configs`` together (see the module docstring).
 
     ``models``: None (each mode's calibrated model, built once), one ``CalibratedModel`` for all, or
-    one per episode (None entries take the default). ``threads``: rollout's thread pool (default
+    one per episode (None entries take the default). ``threads``: the batch's thread pool (default
     :func:`default_threads`). ``record``: physics-rate fields kept besides t and delta_cmd
     (``theta`` always). ``exogenous``: see :data:`Exogenous`. ``progress(fraction)`` is called as
     control periods complete. Bad input raises :class:`InputError` before anything runs.
@@ -665,71 +592,20 @@ def run_batch(
         per_episode = 8 * steps * len(record) + 8 * steps // eps[0].substeps
         size = max(1, max_batch_bytes // per_episode)
         plan += [eps[i:i + size] for i in range(0, len(eps), size)]
-    split = PHYSICS == "rollout" and SPLIT_ACROSS_THREADS and threads > 1
-    if split:  # each sub-batch in `threads` parts of about equal size, run side by side
-        plan = [part for sub in plan for part in _split(sub, threads)]
     total = sum(max(e.control_steps for e in sub) for sub in plan)
     done = 0
     every = max(1, total // 200)
-    lock = threading.Lock()
-    stop = threading.Event()  # set when the caller is interrupted: the parts stop at their next period
 
     def tick(count: int) -> None:
         nonlocal done
-        with lock:
-            done += count
-            if progress is not None and (done % every == 0 or done == total):
-                progress(done / total)
+        done += count
+        if progress is not None and (done % every == 0 or done == total):
+            progress(done / total)
 
     episodes: dict[int, Episode] = {}
     errors: dict[int, PhysicsError] = {}
-    if PHYSICS == "batch":
-        for sub in plan:
-            got, failed = _run_sub_batch(None, sub, threads, record, keep_signals, exogenous, tick, stop)
-            episodes.update(got)
-            errors.update(failed)
-    elif not split:
-        with mj_rollout.Rollout(nthread=threads if threads > 1 else 0) as pool:
-            for sub in plan:
-                got, failed = _run_sub_batch(pool, sub, threads, record, keep_signals, exogenous, tick, stop)
-                episodes.update(got)
-                errors.update(failed)
-    else:
-        for got, failed in _run_parts(plan, threads, record, keep_signals, exogenous, tick, stop):
-            episodes.update(got)
-            errors.update(failed)
+    for sub in plan:  # Ctrl-C is raised here between two physics calls; nothing is left running
+        got, failed = _run_sub_batch(sub, threads, record, keep_signals, exogenous, tick)
+        episodes.update(got)
+        errors.update(failed)
     return BatchResult(episodes=[episodes.get(i) for i in range(len(prepared))], errors=errors, threads=threads)
-
-
-def _split(eps: list[_Prepared], parts: int) -> list[list[_Prepared]]:
-    """``eps`` in at most ``parts`` contiguous parts whose sizes differ by at most one."""
-    size, extra = divmod(len(eps), parts)
-    out, start = [], 0
-    for i in range(parts):
-        end = start + size + (i < extra)
-        if end > start:
-            out.append(eps[start:end])
-        start = end
-    return out
-
-
-def _run_parts(plan, threads: int, record, keep_signals: bool, exogenous, tick, stop: threading.Event):
-    """Run the parts of ``plan`` on ``threads`` threads, each part with its own rollout; yield each
-    part's (episodes, errors). If the caller is interrupted (Ctrl-C) or a part fails, the other parts
-    stop at their next control period and the exception goes on from here."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    def run_part(part: list[_Prepared]):
-        with mj_rollout.Rollout(nthread=0) as pool:
-            return _run_sub_batch(pool, part, 1, record, keep_signals, exogenous, tick, stop)
-
-    executor = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="auvmj-batch")
-    try:
-        futures = [executor.submit(run_part, part) for part in plan]
-        for future in futures:
-            yield future.result()
-    except BaseException:
-        stop.set()
-        raise
-    finally:
-        executor.shutdown(wait=True, cancel_futures=True)

@@ -5,7 +5,7 @@ minimises the ITAE of the MuJoCo vehicle's own step response, in ``ideal`` or ``
 (servo rate limit 90 deg/s, lag 0.05 s, +-25 deg, controller at 100 Hz), on the batched engine
 (:func:`auvmj.sim.batch.run_batch`): scipy's ``differential_evolution`` with ``vectorized=True`` and
 ``updating="deferred"`` hands over a whole population at once, and the population runs as one batch
-(one ``mujoco.rollout`` call per control period for all candidates, each with its own gains).
+(one ``mujoco.batch.Batch`` call per control period for all candidates, each with its own gains).
 
 Structure (Hassaan 2025): the zero/pole cancellations are kept, so the free gains and their default
 bounds are the linear tuner's (:data:`auvmj.linear.tuning.RECIPES`): I-PD eq. 5 (K_pc = z K_d),
@@ -197,7 +197,7 @@ class PhysicalObjective:
     """The ITAE of candidates on the vehicles, one batch per call (see the module docstring).
 
     ``evaluate(controllers)`` runs them all in one :func:`~auvmj.sim.batch.run_batch` and returns one
-    :class:`Outcome` each; ``threads`` is rollout's thread pool."""
+    :class:`Outcome` each; ``threads`` is the batch's thread pool."""
 
     def __init__(self, vehicles: Sequence[Vehicle], *, mode: str, amplitude_rad: float = DEFAULT_AMPLITUDE_RAD,
                  duration_s: float = DEFAULT_DURATION_S, constraints: Constraints = Constraints(),

@@ -100,10 +100,9 @@ def test_batch_reproduces_the_dm_control_loop(loop_and_batch, i):
     _assert_metrics_close(a, b)
 
 
-def test_rollout_carries_everything_even_with_the_plane_on_its_end_stop(loop_and_batch):
-    """Bit-identical in both modes. The plane reaches its end stop (3 deg steps) but no longer presses
-    into it (the realistic hull's moment is the servo's output, not a spring on the pitch), so the
-    solver's warm start, which rollout does not carry, never matters."""
+def test_the_batch_carries_everything_even_with_the_plane_on_its_end_stop(loop_and_batch):
+    """Bit-identical in both modes, with the plane on its end stop (3 deg steps): the batch keeps each
+    episode's whole integration state between calls, the solver's warm start included."""
     configs, loop, batch = loop_and_batch
     worst = {}
     for c, b, a in zip(configs, loop, batch.episodes):
@@ -170,12 +169,27 @@ def test_a_diverging_episode_stops_alone_with_its_index_time_and_state(ideal):
         result.raise_for_errors()
 
 
-def test_a_reset_by_mujoco_is_seen_as_divergence(ideal):
-    # The ideal file's stiff plane follower is unstable above about 4.3 ms: MuJoCo resets the data.
+def _resetting(realistic):
+    """A realistic model whose pitch damping is -1000 N m s: the first step's acceleration is past MuJoCo's
+    bound, which warns and resets the data in the middle of a control period."""
+    return dataclasses.replace(realistic, xml=re.sub(r'damping="[0-9.e+-]+"', 'damping="-1e3"', realistic.xml, count=1))
+
+
+def test_a_reset_by_mujoco_is_seen_as_divergence(realistic):
+    config = step_config(make("pd_i"), ONE_DEG, duration_s=2.0, mode="realistic")
+    result = run_batch([config], models=_resetting(realistic))
+    assert re.search(r"diverged at t = 0\.0020 s: MuJoCo reset its state after a warning \(time 0\.001 s", str(result.errors[0]))
+
+
+def test_a_timestep_the_plane_hinge_cannot_take_is_refused_as_the_loop_refuses_it(ideal):
+    # The ideal file's stiff plane follower is unstable above about 4.3 ms (sim.physics.check_timestep).
     coarse = dataclasses.replace(ideal, xml=ideal.xml.replace('timestep="0.001"', 'timestep="0.005"'))
     config = step_config(make("pd_i"), ONE_DEG, duration_s=2.0, control_rate_hz=200.0)
-    result = run_batch([config], models=coarse)
-    assert "MuJoCo reset its state" in str(result.errors[0])
+    with pytest.raises(InputError, match=r"^episode 0: the model's timestep 5 ms is past the 4\.3\d* ms") as caught:
+        run_batch([config], models=coarse)
+    with pytest.raises(InputError) as loop:
+        run_episode(config, model=coarse)
+    assert str(caught.value).removeprefix("episode 0: ") == str(loop.value)
 
 
 def test_the_control_chunk_seam_gives_the_open_loop_trajectory_of_mj_step(realistic):
@@ -238,21 +252,21 @@ def test_a_model_of_the_other_mode_is_refused(realistic):
         run_batch([step_config(make("pd"), ONE_DEG)], models=realistic)
 
 
-def test_rollout_sensordata_is_one_step_behind_its_state_so_the_engine_reads_the_state(realistic):
-    """Why observations come from the state: rollout's sensordata of step s is the sensors of the
-    state before that step (computed before integration), not of the state it returns for step s."""
-    from mujoco import rollout
+def test_recorded_sensordata_is_one_step_behind_its_state_so_the_engine_reads_the_state(realistic):
+    """Why observations come from the state: the batch's recorded sensordata of substep s is the sensors of
+    the state before that substep (computed before integration, as mj_step does), not of the state it
+    records for substep s."""
+    from mujoco import batch as mj_batch
 
     m = mujoco.MjModel.from_xml_string(realistic.xml)
-    d = mujoco.MjData(m)
-    mujoco.mj_resetDataKeyframe(m, d, 0)
-    state0 = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS))
-    mujoco.mj_getState(m, d, state0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    b = mj_batch.Batch(m, nsim=1, nthread=1)
+    b.reset(keyframe=np.zeros(1, dtype=int))
     controls = np.zeros((1, 20, m.nu))  # stern-plane command, disturbance moment
     controls[:, :, 0] = 0.2
-    state, sensordata = rollout.rollout(m, d, state0[None], controls)
-    pitch_rate = sensordata[0, :, 1]  # sensors: pitch, pitch_rate, stern_plane_angle
-    qvel_pitch = state[0, :, 1 + m.nq]  # full-physics state: time, qpos, qvel, ...
+    full = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    out = b.rollout(20, controls, record=("sensordata", full))
+    pitch_rate = out["sensordata"][0, :, 1]  # sensors: pitch, pitch_rate, stern_plane_angle
+    qvel_pitch = out[full][0, :, 1 + m.nq]  # full-physics state: time, qpos, qvel, ...
     assert np.array_equal(pitch_rate[1:], qvel_pitch[:-1]) and not np.array_equal(pitch_rate, qvel_pitch)
 
 
@@ -314,35 +328,32 @@ def test_batch_refuses_what_only_the_loop_runs_and_the_engines_route_it_there():
     assert np.array_equal(routed.observed["depth"], run_episode(config, model=model).observed["depth"])
 
 
-def test_the_batch_backend_steps_the_same_bits_and_sees_the_same_divergence(monkeypatch, ideal, realistic, remus_runs):
-    """batch.PHYSICS = "batch" (mujoco.batch.Batch, the engine's backend) gives what the rollout backend (the
-    side-by-side alternative benchmarks/bench_batch.py measures) gives: trajectories, a mixed batch whose episodes leave at their
-    own ends, one thread or two, the trimmed vehicle, and a diverging episode and a reset named alike."""
-    from auvmj.sim import batch as batch_module
-
+def test_one_thread_or_two_step_the_loops_bits_and_see_the_same_divergence(ideal, realistic, remus_runs):
+    """mujoco.batch.Batch on one thread and on two gives the dm_control loop's bits: a mixed batch whose
+    episodes leave at their own ends, the trimmed vehicle; a diverging episode and a reset are named alike
+    on both, and the loop fails on the same two."""
     remus, remus_configs, _, _ = remus_runs
     configs = [step_config(make("pd_i"), ONE_DEG, duration_s=0.4, mode="ideal"),
                step_config(make("i_2nd"), THREE_DEG, duration_s=0.6, step_time_s=0.1, mode="realistic"),
                step_config(make("i_pd"), ONE_DEG, duration_s=0.3, mode="realistic"), *remus_configs[:2]]
     models = [ideal, realistic, realistic, remus, remus]
     unstable = dataclasses.replace(ideal, xml=re.sub(r'damping="[0-9.e+-]+"', 'damping="-50"', ideal.xml, count=1))
-    coarse = dataclasses.replace(ideal, xml=ideal.xml.replace('timestep="0.001"', 'timestep="0.005"'))
     bad = [step_config(make("pd_i"), ONE_DEG, duration_s=0.3), step_config(make("pd_i"), ONE_DEG, duration_s=0.3),
-           step_config(make("pd_i"), ONE_DEG, duration_s=0.3, control_rate_hz=200.0)]
-    bad_models = [ideal, unstable, coarse]
+           step_config(make("pd_i"), ONE_DEG, duration_s=0.3, mode="realistic")]
+    bad_models = [ideal, unstable, _resetting(realistic)]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SaturationWarning)
-        monkeypatch.setattr(batch_module, "PHYSICS", "rollout")  # the reference: the engine's other backend
-        expected = run_batch(configs, models=models, threads=1)
-        expected_bad = run_batch(bad, models=bad_models, threads=1)
-        monkeypatch.setattr(batch_module, "PHYSICS", "batch")
+        loops = [run_episode(c, model=m) for c, m in zip(configs, models)]
         for threads in (1, 2):
             got = run_batch(configs, models=models, threads=threads)
-            for a, b in zip(expected.episodes, got.episodes):
-                assert a.signals.keys() == b.signals.keys()
-                assert all(np.array_equal(a.signals[k], b.signals[k]) for k in a.signals)
+            for a, b in zip(loops, got.episodes):
+                assert all(np.array_equal(a.signals[k], b.signals[k]) for k in ("t", "theta", "q", "delta", "delta_cmd"))
                 assert a.metrics_dict() == b.metrics_dict() and a.saturated == b.saturated
-        got_bad = run_batch(bad, models=bad_models, threads=1)
-    assert set(got_bad.errors) == set(expected_bad.errors) == {1, 2}
-    assert np.array_equal(got_bad.episode(0).signals["theta"], expected_bad.episode(0).signals["theta"])
-    assert "pitch rate beyond 100" in str(got_bad.errors[1]) and "MuJoCo reset its state" in str(got_bad.errors[2])
+            got_bad = run_batch(bad, models=bad_models, threads=threads)
+            assert set(got_bad.errors) == {1, 2}
+            assert "pitch rate beyond 100" in str(got_bad.errors[1]) and "MuJoCo reset its state" in str(got_bad.errors[2])
+            alone = run_episode(bad[0], model=ideal)
+            assert np.array_equal(got_bad.episode(0).signals["theta"], alone.signals["theta"])
+        for c, m in zip(bad[1:], bad_models[1:]):
+            with pytest.raises(PhysicsError):
+                run_episode(c, model=m)
