@@ -244,7 +244,13 @@ def print_remus(r: dict) -> None:
           f"{'met' if r['ratio'] <= r['target'] else 'NOT met'})")
 
 
+WHY_BATCH = ("the engine's physics is mujoco.batch.Batch: it replaced the engine's own mujoco.rollout backend (state "
+             "carried by the engine, episodes split across Python threads), measured 3-15 % faster in closed loop with "
+             "the same trajectories bit for bit (docs/batched-engine.md); that backend is removed")
+
+
 def print_libraries(f: dict) -> None:
+    print(WHY_BATCH)
     print(f"open loop, one call, N = {f['n']}, {f['duration_s']:g} s, recording every step's state: "
           "mujoco.batch.Batch (the engine's physics) against mujoco.rollout, us per physics step per episode:")
     for key, v in f.items():
@@ -322,6 +328,7 @@ def main() -> None:
     result = {
         "threads": two,
         "physics": "mujoco.batch.Batch",
+        "physics_why": WHY_BATCH,
         "realistic_100hz": figures("real", "real_open", real_n, real_steps, real_dur),
         "realistic_100hz_1_thread": one,
         "ideal_physics_rate": figures("ideal", "ideal_open", ideal_n, ideal_steps, ideal_dur),
