@@ -177,10 +177,9 @@ def loop_only(config: EpisodeConfig, model) -> str | None:
     """What of episode ``config`` on ``model`` only the dm_control loop runs (a phrase naming it), or None.
 
     Depth keeping: its outer loop reads the depth sensor at every control period, which the engine's
-    models do not compute (their sensor stage is off). Waves through the flow: the water's velocity
-    (``opt.wind``) changes every physics step, and the loop's split step (``mj_step2``, ``mj_step1``)
-    computes a step's fluid force with the previous step's wind and its derivative with the current
-    one, which one ``mj_step`` per step cannot reproduce bit for bit. The engines route these to the loop
+    models do not compute (their sensor stage is off). Waves through the flow: the vehicle flies in the
+    water's frame, ``opt.gravity = g - a`` written before every physics step (``sim.disturbance.water_frame``),
+    which one ``Batch.rollout`` call per control period cannot change between its steps. The engines route these to the loop
     (:func:`auvmj.sim.engines.run_episodes`, campaigns); :func:`run_batch` refuses them."""
     s = config.scenario
     if s is None:
