@@ -183,7 +183,7 @@ def bare_stepping(model, n: int, steps: int) -> float:
 
 def remus_gap(repeats: int, quick: bool) -> dict:
     """REMUS 100's closed loop on one thread against bare mj_step, and the parts of the gap (module docstring)."""
-    n, duration = (4, 0.2) if quick else (64, 2.0)
+    n, duration = (4, 0.2) if quick else (32, 1.0)  # short cases, many rounds: the machine's drift is slow
     cfgs, model = remus_configs(n, duration)
     steps = round(duration / model.timestep)
     per = round(0.01 / model.timestep)  # the realistic mode's 100 Hz control period
@@ -197,7 +197,7 @@ def remus_gap(repeats: int, quick: bool) -> dict:
         "closed_loop": lambda: timed(cfgs, model, 1)["loop"],
     }
     times: dict[str, list[float]] = {k: [] for k in cases}
-    for r in range(max(repeats, 5 if not quick else 1)):  # at least 5: the ratios are paired within a repeat
+    for r in range(1 if quick else max(repeats, 15)):  # at least 15: the ratios are paired within a round
         order = list(cases) if r % 2 == 0 else list(cases)[::-1]
         for k in order:
             times[k].append(cases[k]())
@@ -205,8 +205,10 @@ def remus_gap(repeats: int, quick: bool) -> dict:
     out = {"n": n, "duration_s": duration, "steps_per_call": per, "repeats": len(times["bare"]),
            "target": TARGETS["remus100_vs_bare"]}
     for k, v in times.items():
-        out[k] = {"us_per_step": statistics.median(v) * us,
-                  "ratio_to_bare": statistics.median(a / b for a, b in zip(v, times["bare"]))}
+        out[k] = {"us_per_step": statistics.median(v) * us, "fastest_us_per_step": min(v) * us,
+                  "ratio_to_bare": statistics.median(a / b for a, b in zip(v, times["bare"])),
+                  # noise on a shared machine only ever adds time: the fastest rounds' ratio is the other estimate
+                  "fastest_ratio_to_bare": min(v) / min(times["bare"])}
     out["ratio"] = out["closed_loop"]["ratio_to_bare"]
     return out
 
@@ -232,16 +234,21 @@ def libraries(repeats: int, quick: bool, threads: int) -> dict:
 
 
 def print_remus(r: dict) -> None:
-    print(f"REMUS 100, one thread, N = {r['n']}, {r['duration_s']:g} s episodes, median of {r['repeats']} interleaved "
-          "(ratios paired within each repeat), us per physics step per episode:")
+    print(f"REMUS 100, one thread, N = {r['n']}, {r['duration_s']:g} s episodes, {r['repeats']} interleaved rounds, us "
+          "per physics step per episode: the median and the ratio to bare paired within each round; the fastest "
+          "round and the ratio of the fastest:")
     labels = {"bare": "bare mj_step(nstep), one call per episode", "batch_open_loop": "Batch.rollout, one call",
               "per_period": f"Batch.rollout, a call per {r['steps_per_call']} steps",
               "per_period_recorded": "  the same, recording each step's state",
               "closed_loop": "the engine's closed loop (metrics apart)"}
+    print(f"  {'':<44} {'median':>7}  {'paired':>6}  {'fastest':>7}  {'ratio':>6}")
     for key, label in labels.items():
-        print(f"  {label:<44} {r[key]['us_per_step']:7.3f}  {r[key]['ratio_to_bare']:.3f}x")
-    print(f"  closed loop / bare mj_step: {r['ratio']:.2f}x (target <= {r['target']}x: "
-          f"{'met' if r['ratio'] <= r['target'] else 'NOT met'})")
+        v = r[key]
+        print(f"  {label:<44} {v['us_per_step']:7.3f}  {v['ratio_to_bare']:5.3f}x  {v['fastest_us_per_step']:7.3f}  "
+              f"{v['fastest_ratio_to_bare']:5.3f}x")
+    fastest = r["closed_loop"]["fastest_ratio_to_bare"]
+    print(f"  closed loop / bare mj_step: {r['ratio']:.2f}x, paired median (fastest rounds {fastest:.2f}x; target <= "
+          f"{r['target']}x: {'met' if r['ratio'] <= r['target'] else 'NOT met'})")
 
 
 WHY_BATCH = ("the engine's physics is mujoco.batch.Batch: it replaced the engine's own mujoco.rollout backend (state "

@@ -445,12 +445,16 @@ def _run_sub_batch(eps: list[_Prepared], threads: int, record: tuple[str, ...], 
     switch_at = np.array([e.config.step_time_s - REFERENCE_EPS for e in eps])
     cols = {name: idx[name] for name in record}
     i_theta, i_q = idx["theta"], idx["q"]
+    # What changes only when episodes leave, kept per live row: their zeros, their ends, their trims
+    zero_live = {name: zero[name] for name in cols}  # all rows live: positions is arange(n_ep)
+    ends = lengths.copy()
+    next_end = int(ends.min())
+    tp, tq = physics.trim_pitch, physics.trim_plane
+    tq_set = tq != 0.0
     for k in range(k_max):
         state0 = physics.state0
-        theta = state0[:, i_theta]
-        if trimmed:  # as PitchPhysics.pitch(): from the trim where there is one
-            tp = physics.trim_pitch
-            theta = np.where(tp != 0.0, theta - tp, theta)
+        # as PitchPhysics.pitch(): from the trim (theta - 0.0 is theta, bit for bit, where there is none)
+        theta = state0[:, i_theta] - tp if trimmed else state0[:, i_theta]
         if conditions is None:
             t = times[k * n]
             reference = np.where(t >= switch_at, amplitude, 0.0)
@@ -460,20 +464,23 @@ def _run_sub_batch(eps: list[_Prepared], threads: int, record: tuple[str, ...], 
             u = bank.step(conditions.reference[k, positions], theta_m, q_m)
         saturated[live] |= bank.saturated
         commands[k, live] = u
-        physics.control[:, :, act] = u[:, None]
+        if exogenous is None and trimmed:  # the command about the trim angle, as PitchPhysics.command_stern_plane
+            physics.control[:, :, act] = np.where(tq_set, u + tq, u)[:, None]
+        else:
+            physics.control[:, :, act] = u[:, None]
         if conditions is not None and conditions.moments is not None:
             physics.control[:, :, dist] = conditions.moments[k * n : (k + 1) * n, positions].T
         if exogenous is not None:
             exogenous(indices, k, physics.control)
-        if trimmed:  # the command about the trim angle, as PitchPhysics.command_stern_plane
-            column, tq = physics.control[:, :, act], physics.trim_plane[:, None]
-            physics.control[:, :, act] = np.where(tq != 0.0, column + tq, column)
+            if trimmed:  # after the hook, as the loop adds the trim to what its hook returns
+                column = physics.control[:, :, act]
+                physics.control[:, :, act] = np.where(tq_set[:, None], column + tq[:, None], column)
         physics.step()
         chunk = physics.state
         span = slice(k * n + 1, (k + 1) * n + 1)
         for name, col in cols.items():
             if trimmed and name != "q":
-                signals[name][span, live] = chunk[:, :, col].T - zero[name][positions]
+                signals[name][span, live] = chunk[:, :, col].T - zero_live[name]
             else:
                 signals[name][span, live] = chunk[:, :, col].T
         end = physics.state0
@@ -482,12 +489,14 @@ def _run_sub_batch(eps: list[_Prepared], threads: int, record: tuple[str, ...], 
         ok = np.isfinite(end.sum(axis=1) + u)
         ok &= np.abs(end[:, i_q]) <= DIVERGED_PITCH_RATE
         ok &= (chunk[:, :, 0] == times[span]).all(axis=1)
-        for row in np.flatnonzero(~ok):
-            e = positions[row]
-            errors[int(eps[e].index)] = _divergence(eps[e], chunk[row], times[k * n: (k + 1) * n + 1],
-                                                    physics.previous[row], idx, float(u[row]))
-        keep = ok & (lengths[positions] > k + 1)
-        if not keep.all():
+        all_ok = bool(ok.all())
+        if not all_ok:
+            for row in np.flatnonzero(~ok):
+                e = positions[row]
+                errors[int(eps[e].index)] = _divergence(eps[e], chunk[row], times[k * n: (k + 1) * n + 1],
+                                                        physics.previous[row], idx, float(u[row]))
+        if not all_ok or k + 1 >= next_end:  # some episodes leave: diverged, or at their end
+            keep = ok & (ends > k + 1)
             if not keep.any():
                 tick(k_max - k)
                 break
@@ -495,6 +504,11 @@ def _run_sub_batch(eps: list[_Prepared], threads: int, record: tuple[str, ...], 
             live = positions
             physics.select(keep)
             bank.select(keep)
+            zero_live = {name: v[keep] for name, v in zero_live.items()}
+            ends = ends[keep]
+            next_end = int(ends.min())
+            tp, tq = physics.trim_pitch, physics.trim_plane
+            tq_set = tq != 0.0
         tick(1)
     episodes = {}
     for e, ep in enumerate(eps):
