@@ -20,7 +20,8 @@ How (every step is ``mujoco.sysid``'s):
   (``mujoco.rollout``), at the measured times, per signal divided by that signal's RMS over the fitted
   data (so pitch and plane angle weigh alike whatever their units); the fit is
   :func:`mujoco.sysid.optimize` (MuJoCo's Gauss-Newton with box bounds) and the 95 % intervals
-  :func:`mujoco.sysid.calculate_intervals` (from the Jacobian at the optimum and the residual's variance);
+  :func:`mujoco.sysid.calculate_intervals` (from the Jacobian at the optimum and the residual's variance,
+  scaled by the residuals' correlation time: they are not white);
 - a parameter whose interval is wider than :data:`MAX_RELATIVE_INTERVAL` of its value or the file's, the larger (or infinite:
   the data do not move the fit at all, as a rate limit the command never reaches) is not identified:
   one the user named with ``fit`` is an :class:`UnidentifiableError`; a default one is put back to
@@ -941,6 +942,18 @@ def _correlation_factor(residuals, n_signals: int) -> float:
     return float(np.mean(factors)) if factors else 1.0
 
 
+def _intervals(residuals, jac, n_signals: int) -> tuple[np.ndarray, np.ndarray]:
+    """``mujoco.sysid.calculate_intervals`` (the covariance and the 95 % half-widths from the Jacobian and the
+    residuals' variance, as if the residuals were white), with the variance scaled by the residuals'
+    correlation time (:func:`_correlation_factor`): they are not white (each window starts from a state
+    estimated from noisy samples, and what that leaves is smooth over the window), so the data hold fewer
+    independent samples than values. Measured: 7 on the quick path's paper trial, 21 on a REMUS 100 run log
+    (whose plane angle and depth are noiseless); the half-widths widen by its square root."""
+    factor = _correlation_factor(residuals, n_signals)
+    covariance, half = sysid().calculate_intervals(residuals, jac)
+    return np.asarray(covariance) * factor, np.asarray(half) * math.sqrt(factor)
+
+
 def _trial(k: int, start, problem, optimise, free) -> dict:
     """The continuous fit with a latency of ``k`` steps, from ``start`` (``free`` None: nothing refitted)."""
     seqs = problem(k)
@@ -1128,7 +1141,7 @@ def identify(
             params[n].value = params[n].nominal.copy()
         opt_params, result, status, iterations, residuals = optimise(params, residual_fn, free)
         with np.errstate(invalid="ignore", divide="ignore"):  # a zero Jacobian (nothing moves the fit): NaN, below
-            _, intervals = sid.calculate_intervals(residuals, result.jac)
+            _, intervals = _intervals(residuals, result.jac, len(scales))
         if status not in CONVERGED:
             break  # reported below with the figures it reached
         wide = {}
@@ -1170,7 +1183,7 @@ def identify(
             fit_seq, held_seq, residual_fn, held_fn = best["problem"]
             if continuous:
                 with np.errstate(invalid="ignore", divide="ignore"):
-                    _, intervals = sid.calculate_intervals(residuals, result.jac)
+                    _, intervals = _intervals(residuals, result.jac, len(scales))
         else:
             reason = (f"the fit's cost is as good at {MAX_LATENCY_S * 1e3:g} ms as at the best latency"
                       f" ({best['k'] * dt * 1e3:g} ms): the data do not bound it")
@@ -1218,7 +1231,7 @@ def identify(
     covariance = np.zeros((0, 0))
     if result is not None:
         with np.errstate(invalid="ignore", divide="ignore"):
-            covariance = sid.calculate_intervals(residuals, result.jac)[0]
+            covariance = _intervals(residuals, result.jac, len(scales))[0]
     _plants(ident, opt_params, free, covariance)
     if not converged:
         raise NotConvergedError(
