@@ -82,6 +82,13 @@ def _report_text(d: dict) -> str:
             worst = max(abs(lin[k] - f[k]) / abs(f[k]) for k in ("b", "a1", "a0") if f[k])
             lines.append(f"  the fitted file, linearised        b = {lin['b']:.6g}, a1 = {lin['a1']:.6g},"
                          f" a0 = {lin['a0']:.6g} (within {worst:.2g} of the above)")
+    elif plant["linearised"]:  # a vertical-plane vehicle: no closed form, its linearisation pitching alone
+        lin, nom = plant["linearised"], plant["nominal"]
+        lines.append("plant b / (s^2 + a1 s + a0), pitching alone (surge and heave held), linearised at the trim:")
+        lines.append(f"  the fitted file                    b = {lin['b']:.6g}, a1 = {lin['a1']:.6g}, a0 = {lin['a0']:.6g}")
+        if nom:
+            lines.append(f"  the starting vehicle               b = {nom['b']:.6g}, a1 = {nom['a1']:.6g},"
+                         f" a0 = {nom['a0']:.6g}")
     units = {"pitch": ("deg", 180 / math.pi), "pitch_rate": ("deg/s", 180 / math.pi),
              "stern_plane_angle": ("deg", 180 / math.pi), "depth": ("m", 1.0), "surge_velocity": ("m/s", 1.0),
              "heave_velocity": ("m/s", 1.0)}

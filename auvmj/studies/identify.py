@@ -831,6 +831,7 @@ class Identification:
     plant_from_parameters: dict[str, float] = field(default_factory=dict)
     plant_interval: dict[str, float] = field(default_factory=dict)
     plant_linearised: dict[str, float] = field(default_factory=dict)
+    plant_nominal: dict[str, float] = field(default_factory=dict)  # a vertical-plane vehicle's, before the fit
     windows_fitted: int = 0
     windows_held_out: int = 0
     # for the writer and the report
@@ -851,7 +852,7 @@ class Identification:
                     "cost_initial": self.cost_initial, "cost_final": self.cost_final},
             "parameters": [p.to_json() for p in self.parameters],
             "plant": {"from_parameters": self.plant_from_parameters, "interval_95": self.plant_interval,
-                      "linearised": self.plant_linearised},
+                      "linearised": self.plant_linearised, "nominal": self.plant_nominal},
             "residual_rms": self.fit_rms,
             "holdout_rms": self.holdout_rms,
             "holdout_rms_nominal": self.holdout_rms_nominal,
@@ -1291,9 +1292,28 @@ def plant_of_parameters(model, bg: float, damping: float, moment: float) -> dict
     return {"b": c.b, "a1": c.a1, "a0": c.a0}
 
 
+def pitch_only_of(model, label: str) -> dict[str, float]:
+    """A vertical-plane vehicle's b / (s^2 + a1 s + a0) pitching alone (surge and heave held), from its own
+    linearisation at its trim keyframe (:func:`auvmj.vehicle.vehicle_file.pitch_only_plant`, what the testbed
+    designs on for a REMUS 100 file)."""
+    from auvmj.vehicle import vehicle_file as vf
+    from auvmj.vehicle.linearise import SPEED_NUMERIC, VERTICAL_PLANE_KIND
+    from auvmj.vehicle.remus100 import linearise_model
+
+    speed = vf.custom_numeric(model, SPEED_NUMERIC)
+    f = vf.VehicleFile(label, "", model, VERTICAL_PLANE_KIND, "realistic", float(speed[0]) if speed else math.nan,
+                       None)
+    plant = vf.pitch_only_plant(f, *linearise_model(model))
+    return {"b": plant.b, "a1": plant.a1, "a0": plant.a0}
+
+
 def _plants(ident: Identification, opt_params, free: list[str], covariance: np.ndarray) -> None:
     vehicle = ident._vehicle
     model = vehicle.model
+    if vehicle.free_hull:  # no closed form: the fitted file's own linearisation, pitching alone
+        ident.plant_linearised = pitch_only_of(fitted_model(ident), vehicle.label)
+        ident.plant_nominal = pitch_only_of(model, vehicle.label)
+        return
     values = {n: float(opt_params[n].value[0]) for n in ("BG", "D", "M_delta") if n in opt_params}
     if len(values) < 3:
         return

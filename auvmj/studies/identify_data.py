@@ -18,7 +18,12 @@ Sources:
 - an auvmj run log (MCAP, :mod:`auvmj.runlog`): read and checked by ``read_run_log``; by default
   ``command`` = ``delta_cmd``, ``pitch`` = ``theta_measured``, ``pitch_rate`` = ``q_measured`` (what the
   sensors gave, as a trial would have), ``plane_angle`` = ``delta``, ``disturbance`` =
-  ``disturbance_Nm`` of ``/auv/state``; ``--map`` replaces any of them;
+  ``disturbance_Nm`` of ``/auv/state``; for a vehicle the run simulated free in surge and heave (REMUS 100)
+  also ``depth`` = ``depth_m`` + the trim depth, ``surge_velocity`` = ``speed_m_s`` cos ``alpha``,
+  ``heave_velocity`` = ``speed_m_s`` sin ``alpha``. The log's angles are from the trim (its pitch and plane
+  angle, :func:`run_log_offsets`); the signals here are absolute, as a trial's sensors and a CSV give them
+  and as the vehicle's joints hold them. ``--map`` replaces any of them (a field of the log's own
+  ``/auv/state`` gets the same trim);
 - any other MCAP file: every signal comes from ``--map SIGNAL=/topic:field.path`` (a dotted path into
   the decoded message; a number in the path indexes a list). JSON channels are decoded here,
   protobuf channels with ``mcap-protobuf-support``, ROS 2 channels with ``mcap-ros2-support`` when it is
@@ -79,6 +84,9 @@ RUN_LOG_FIELDS = {
     "disturbance": "disturbance_Nm",
 }
 RUN_LOG_TOPIC = "/auv/state"
+# A vehicle free in surge and heave (the log's motion "simulated": REMUS 100) also gives its depth and hull
+# velocities, from /auv/state's depth_m, speed_m_s and alpha (auvmj.runlog.format).
+RUN_LOG_MOTION = {"depth": "depth_m", "surge_velocity": "speed_m_s", "heave_velocity": "speed_m_s"}
 
 
 @dataclass(frozen=True)
@@ -305,28 +313,97 @@ def _read_mcap(path: Path, maps: dict[str, ChannelMap]) -> Record:
     return _read_mapped(path, maps)
 
 
+def run_log_offsets(log) -> dict[str, float]:
+    """What a run log's /auv/state signals are measured from, per signal (to add for the absolute value, SI):
+    the pitch from the trim pitch, the plane and its command from the trim plane angle (the run's
+    ``auvmj.calibration`` record: ``trim_pitch_rad``, ``trim_plane_rad``; 0 for the paper's vehicle, which trims
+    level), the depth from the trim depth (``auvmj.log`` ``geometry.trim_depth``, m). ``identify`` fits absolute
+    angles and depth, as the vehicle's joints hold them and as a trial's sensors give them."""
+    calibration, geometry = log.metadata.get("auvmj.calibration", {}), log.metadata.get("auvmj.log", {})
+
+    def number(record: dict, key: str) -> float:
+        try:
+            value = float(record.get(key, "0"))
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise InputError(f"DATA {str(log.path)!r}: its record {key} = {record.get(key)!r} is not a number")
+        return value
+
+    pitch, plane = number(calibration, "trim_pitch_rad"), number(calibration, "trim_plane_rad")
+    return {"pitch": pitch, "plane_angle": plane, "command": plane, "depth": number(geometry, "geometry.trim_depth")}
+
+
+def _motion_signals(path: Path, log) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """Depth (m, down, from the surface) and the hull-frame velocity (u; w, down) of the centre of buoyancy
+    of a vehicle the run simulated free in surge and heave, from the log's depth_m (from the trim depth),
+    speed_m_s and alpha (the speed and angle of attack of the velocity through the water, in the hull frame:
+    u = V cos alpha, w = V sin alpha; the vertical plane has no sway). Empty for the paper's hull on a hinge
+    (its motion fields are drawn, not simulated) and for logs before format 3."""
+    if log.metadata.get("auvmj.run", {}).get("motion") != "simulated" or log.depth_m is None:
+        return {}, {}
+    scenario = log.metadata.get("auvmj.scenario", {}).get("toml", "")
+    if scenario:
+        import tomllib
+
+        try:
+            waves = float(tomllib.loads(scenario).get("disturbance", {}).get("waves_significant_height_m", 0.0))
+        except (tomllib.TOMLDecodeError, TypeError, ValueError):
+            waves = 0.0
+        if waves:
+            raise InputError(
+                f"DATA {str(path)!r}: a run in waves ({waves:g} m significant height): its speed and angle of attack"
+                " are through the waves' orbital flow, which the fit does not replay; identify from a run in calm"
+                " water")
+    offset = run_log_offsets(log)["depth"]
+    speed, alpha = np.asarray(log.speed_m_s, dtype=float), np.asarray(log.alpha, dtype=float)
+    signals = {"depth": np.asarray(log.depth_m, dtype=float) + offset, "surge_velocity": speed * np.cos(alpha),
+               "heave_velocity": speed * np.sin(alpha)}
+    origins = {"depth": f"{RUN_LOG_TOPIC}:depth_m + the trim depth {offset:.4g} (m)",
+               "surge_velocity": f"{RUN_LOG_TOPIC}:speed_m_s cos(alpha) (m/s)",
+               "heave_velocity": f"{RUN_LOG_TOPIC}:speed_m_s sin(alpha) (m/s)"}
+    return signals, origins
+
+
 def _read_run_log(path: Path, maps: dict[str, ChannelMap]) -> Record:
     from auvmj.runlog.read import read_run_log
 
     log = read_run_log(path)
     t = log.time_s
+    offsets = run_log_offsets(log)
     signals, origins, generic = {}, {}, {}
-    for signal, name in RUN_LOG_FIELDS.items():
+    motion, motion_origins = _motion_signals(path, log)
+    for signal, name in (RUN_LOG_FIELDS | RUN_LOG_MOTION).items():
         if signal in maps:
             generic[signal] = maps[signal]
             continue
+        if signal in RUN_LOG_MOTION:
+            if signal in motion:
+                signals[signal], origins[signal] = motion[signal], motion_origins[signal]
+            continue
         value = getattr(log, name, None)
         if value is not None:
-            signals[signal] = np.asarray(value, dtype=float)
-            origins[signal] = f"{RUN_LOG_TOPIC}:{name} ({SIGNALS[signal][0]})"
+            offset = offsets.get(signal, 0.0)
+            signals[signal] = np.asarray(value, dtype=float) + offset
+            origins[signal] = f"{RUN_LOG_TOPIC}:{name} ({SIGNALS[signal][0]})" if not offset else (
+                f"{RUN_LOG_TOPIC}:{name} + the trim {_TRIM_WHAT[signal]} {math.degrees(offset):.4g} deg (rad)")
     if generic:  # mapped signals are read as from any MCAP file, then put on the log's grid
         mapped = _series_from_mcap(path, generic)
+        # a field of the log's own /auv/state is measured from the trim as the default signal is
+        for s, m in generic.items():
+            if m.topic == RUN_LOG_TOPIC and offsets.get(s, 0.0):
+                mapped[s] = (mapped[s][0], mapped[s][1] + offsets[s])
         series = {s: (t, v) for s, v in signals.items()} | mapped
         if "command" not in series:
             raise InputError(f"DATA {str(path)!r}: no command signal")
-        origins |= {s: f"{m.text} ({m.name.unit})" for s, m in generic.items()}
+        origins |= {s: f"{m.text} ({m.name.unit})" + (f" + the trim's {offsets[s]:.4g}"
+                                                       if m.topic == RUN_LOG_TOPIC and offsets.get(s, 0.0) else "")
+                    for s, m in generic.items()}
         return _on_command_grid(str(path), "auvmj run log", series, origins)
     return Record(str(path), "auvmj run log", t, signals, origins)
+
+
+_TRIM_WHAT = {"pitch": "pitch", "plane_angle": "plane angle", "command": "plane angle"}
 
 
 class _JsonDecoderFactory:

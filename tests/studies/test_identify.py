@@ -412,6 +412,118 @@ def test_a_remus_log_without_depth_or_velocities_is_one_line(remus_file, trial, 
     assert code == 2 and "has the realistic servo only" in one_error_line(err, "identify")
 
 
+# --- (1) for REMUS 100: the testbed's own run log of it ---------------------------------------------
+
+# The vehicle of the REMUS trial: the builder's REMUS 100 from Prestero's terms with the pitch damping and
+# added inertia of TRUE_REMUS (the numpy reference's vehicle above) behind a servo slower than the card's
+# (80 ms against 50 ms); the fit starts from the model card's (``--vehicle remus100``) and is told none of it.
+REMUS_TRUE_LAG_S = 0.08
+REMUS_RUN_FIT = ["M_q|q|", "M_qdot", "servo_lag"]  # Z_uud, M_uw (the truth's are the card's) by hand: 14 s
+REMUS_SCENARIO = """
+vehicle = "truth.xml"
+mode = "realistic"
+duration_s = 6.0
+seed = 3
+
+[controller]
+id = "tf"
+num = [-3.0, -3.0]
+den = [0.05, 1.0]
+
+[reference]
+kind = "steps"
+times_s = [0.3, 1.5, 3.0, 4.5]
+values_deg = [4.0, -3.0, 3.0, -2.0]
+
+[sensors]
+pitch_noise_deg = 0.02
+rate_noise_deg_s = 0.1
+"""
+
+
+@pytest.fixture(scope="module")
+def remus_trial(tmp_path_factory):
+    """``auvmj run`` of that vehicle (a vehicle file written by the builder) on pitch steps with a noisy AHRS
+    (0.02 deg, 0.1 deg/s), logged; then ``auvmj identify LOG --vehicle remus100 --fit ...``: its JSON."""
+    from auvmj.vehicle import prestero
+    from auvmj.vehicle import remus100 as R
+    from auvmj.vehicle.description import Servo
+
+    d = tmp_path_factory.mktemp("remus_trial")
+    design = R.design(1.5, prestero.PRESTERO.with_terms(M_qq=TRUE_REMUS["M_q|q|"], M_qdot=TRUE_REMUS["M_qdot"]),
+                      servo=Servo(time_constant_s=REMUS_TRUE_LAG_S))
+    (d / "truth.xml").write_text(R.render_mjcf(design, R.solve_trim(design, R.render_mjcf(design))))
+    (d / "trial.toml").write_text(REMUS_SCENARIO)
+    done = run_cli("run", "--scenario", "trial.toml", "--log", "trial.mcap", cwd=d)
+    assert done.returncode == 0, done.stderr
+    done = run_cli("identify", "trial.mcap", "--vehicle", "remus100", "--fit", *REMUS_RUN_FIT, "--holdout", "1",
+                   "--json", cwd=d)
+    assert done.returncode == 0, done.stderr
+    return {"dir": d, "json": json.loads(done.stdout)}
+
+
+def test_a_remus_run_log_is_read_as_identify_s_signals_absolute_as_the_vehicle_s_joints(remus_trial):
+    """The log's pitch, plane and command are from the trim, its depth from the trim depth, its motion a speed
+    and an angle of attack; identify's signals (a CSV's, the numpy reference's) are the absolute angles, the
+    depth and the hull-frame (u, w down) at the centre of buoyancy. Read from the log, every one of them is
+    the truth file's own, replayed in plain MuJoCo under the logged command (the truth fields mapped, so the
+    AHRS noise is not in the way; the sensors' pitch differs from them by that noise only)."""
+    from auvmj.studies.identify_data import parse_maps, read_record
+
+    d = remus_trial["dir"]
+    truth = read_record(d / "trial.mcap", parse_maps(["pitch=/auv/state:theta", "pitch_rate=/auv/state:q"]))
+    sensed = read_record(d / "trial.mcap")
+    assert set(sensed.signals) >= {"command", "pitch", "pitch_rate", "plane_angle", "depth", "surge_velocity",
+                                   "heave_velocity"}
+    assert "trim pitch -2.618 deg" in sensed.origins["pitch"] and "speed_m_s sin(alpha)" in \
+        sensed.origins["heave_velocity"]
+    noise = sensed.signals["pitch"] - truth.signals["pitch"]
+    assert abs(np.mean(noise)) < math.radians(0.005) and np.std(noise) == pytest.approx(math.radians(0.02), rel=0.15)
+    model = mujoco.MjModel.from_xml_path(str(d / "truth.xml"))
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    adr = {s: int(model.sensor_adr[model.sensor(s).id]) for s in ("pitch", "pitch_rate", "stern_plane_angle",
+                                                                   "depth", "body_velocity")}
+    per, n = 10, 200  # 100 Hz control at 1 ms; the first 2 s
+    rows = np.zeros((n, 6))
+    for k in range(n):
+        mujoco.mj_forward(model, data)
+        sd = data.sensordata
+        v = adr["body_velocity"]
+        rows[k] = (sd[adr["pitch"]], sd[adr["pitch_rate"]], sd[adr["stern_plane_angle"]], sd[adr["depth"] + 2],
+                   sd[v], -sd[v + 2])
+        data.ctrl[0] = truth.signals["command"][k]  # absolute, as the actuator takes it
+        mujoco.mj_step(model, data, nstep=per)
+    for i, name in enumerate(("pitch", "pitch_rate", "plane_angle", "depth", "surge_velocity", "heave_velocity")):
+        np.testing.assert_allclose(truth.signals[name][:n], rows[:, i], atol=1e-9, err_msg=name)
+    assert abs(rows[0, 0] - math.radians(-2.618)) < math.radians(0.001)  # absolute: the trim pitch at t = 0
+
+
+def test_a_remus_run_log_gives_its_vehicle_back(remus_trial, tmp_path):
+    """Issue 20's test (1) for REMUS 100: the parameters within their stated 95 % intervals of the truth's, the
+    plant pitching alone (the testbed's design plant of the truth file) within 1 %, the hold-out predicted to
+    near the AHRS noise; the model card's vehicle is far from all of it."""
+    from auvmj.studies.identify import load_vehicle
+    from auvmj.vehicle.registry import file_design_plant
+
+    result, d = remus_trial["json"], remus_trial["dir"]
+    truth = load_vehicle(str(d / "truth.xml")).nominal()  # the builder's values, read back (1e-9 of them)
+    assert truth["servo_lag"] == REMUS_TRUE_LAG_S and truth["M_qdot"] == pytest.approx(TRUE_REMUS["M_qdot"])
+    found = {p["name"]: p for p in result["parameters"]}
+    assert result["fit"]["converged"]
+    for name in REMUS_RUN_FIT:
+        p = found[name]
+        assert p["fitted"] and 0.0 < p["interval_95"] < 0.05 * abs(truth[name]), p
+        assert abs(p["value"] - truth[name]) <= p["interval_95"], (name, p, truth[name])
+        assert abs(p["nominal"] - truth[name]) > 10 * p["interval_95"], p  # the card's value is refused
+    plant = file_design_plant(str(d / "truth.xml"))
+    for k in ("b", "a1", "a0"):
+        assert result["plant"]["linearised"][k] == pytest.approx(getattr(plant, k), rel=0.01), (k, result["plant"])
+        assert result["plant"]["nominal"][k] != pytest.approx(getattr(plant, k), rel=0.1)
+    held, nominal = result["holdout_rms"], result["holdout_rms_nominal"]
+    assert held["pitch"] < 2 * math.radians(0.02) and nominal["pitch"] > 5 * held["pitch"], (held, nominal)
+
+
 # --- (3) what cannot be identified, bad input, no convergence --------------------------------------
 
 
