@@ -26,7 +26,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fit", nargs="+", default=None, metavar="NAME",
                         help="the parameters to fit, as the model card names them (paper: BG D M_delta servo_lag"
                              " servo_rate_limit servo_latency; remus100: 'M_q|q|' M_qdot Z_uud M_uw 'Z_w|w|' 'X_u|u|'"
-                             " servo_lag servo_rate_limit servo_latency); default: paper's five first, remus100's"
+                             " servo_lag servo_rate_limit servo_latency); default: paper's six, remus100's"
                              " four first, those the data excite")
     parser.add_argument("--out", default=None, metavar="FILE.xml", help="write the calibrated vehicle file here")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
@@ -129,6 +129,8 @@ def run(args: argparse.Namespace) -> int:
     options = {"window_s": window, "holdout_s": holdout}
     if args.max_iterations is not None:
         options["max_iterations"] = args.max_iterations
+    if sys.stderr.isatty():  # a long fit (the latency's search) says where it is; never into a pipe or a file
+        options["progress"] = lambda line: print(f"auvmj {NAME}: {line}", file=sys.stderr, flush=True)
     failed = None
     try:
         ident = study.identify(record, vehicle, args.fit, **options)

@@ -28,10 +28,12 @@ How (every step is ``mujoco.sysid``'s):
   its nominal value, reported as such, and the others are fitted again without it;
 - the last ``holdout_s`` seconds are not fitted: the same windows there, simulated with the fitted
   and with the nominal vehicle, give the hold-out error;
-- the servo's latency (``servo_latency``, named with ``fit`` only) moves in whole physics steps, where the
-  fit has no gradient: an outer search over whole steps replays the command that many steps later and
-  refits the rest at each (:func:`_latency_search`); reported with its resolution and its profile-likelihood
-  95 % set.
+- the servo's latency (``servo_latency``, among the paper vehicle's defaults) moves in whole physics steps,
+  where the fit has no gradient: after the continuous fit, an outer search over whole steps replays the
+  command that many steps later and refits the servo's own terms at each (the lag and rate limit, which
+  trade with a dead time; the hull's held), warm-started from the nearest step tried (:func:`_latency_search`),
+  then one joint refit of everything at the best step; reported with its resolution and its 95 % set
+  (the profile of the servo's terms).
 
 REMUS 100 (``remus100``, :data:`REMUS_PARAMETERS`): the hydrodynamic terms of its model card, each read from
 and written to the MJCF fields that carry it; free in surge and heave, its windows start from the logged
@@ -49,6 +51,7 @@ import contextlib
 import io
 import math
 import re
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from dataclasses import replace as dataclasses_replace
@@ -67,6 +70,10 @@ MIN_WINDOWS = 2
 # Stop when a Gauss-Newton step moves the (scaled) parameters by less than this, relative: far below
 # the intervals that noisy data leave (mujoco.minimize's default, 1e-8, spends iterations on nothing).
 XTOL = 1e-6
+# The latency search's refits at each whole step start next to their optimum (the nearest step's): stopped at
+# 1e-4 (relative), where the cost is settled to ~1e-8 of itself; at 1e-6 the last Gauss-Newton step's ratio is
+# rounding noise and mujoco.minimize spends tens of evaluations raising its regularisation.
+TRIAL_XTOL = 1e-4
 LEAD_LAGS = 6.0  # each window is simulated from this many servo lags before it (its servo state settles: e^-6)
 # mujoco.minimize's stops that are a converged fit (MAX_ITER and FACTORIZATION_FAILED are not); NO_IMPROVEMENT
 # is the Gauss-Newton step finding nothing better at any regularisation: at the optimum, with noisy data.
@@ -251,8 +258,7 @@ PAPER_PARAMETERS = (
     FitParameter("servo_rate_limit", "rad/s", "servo rate limit", _read_rate, _write_rate,
                  lambda spec, nominal: (0.05, 20.0), servo=True),
     FitParameter("servo_latency", "s", "servo latency (dead time before the servo acts on a command)", _read_latency,
-                 _write_latency, lambda spec, nominal: (0.0, MAX_LATENCY_S), servo=True, steps=True,
-                 default=False),  # named with --fit only: every whole step tried is a full refit of the rest
+                 _write_latency, lambda spec, nominal: (0.0, MAX_LATENCY_S), servo=True, steps=True),
 )
 
 
@@ -955,13 +961,13 @@ def _intervals(residuals, jac, n_signals: int) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(covariance) * factor, np.asarray(half) * math.sqrt(factor)
 
 
-def _trial(k: int, start, problem, optimise, free) -> dict:
+def _trial(k: int, start, problem, optimise, free, xtol: float = XTOL) -> dict:
     """The continuous fit with a latency of ``k`` steps, from ``start`` (``free`` None: nothing refitted)."""
     seqs = problem(k)
     if free is None:
         return {"opt": start, "result": None, "status": "DX_TOL", "iterations": 0,
                 "residuals": seqs[2](start.as_vector(), start)[0], "problem": seqs}
-    opt, res, status, iterations, residuals = optimise(start, seqs[2], free)
+    opt, res, status, iterations, residuals = optimise(start, seqs[2], free, xtol)
     return {"opt": opt, "result": res, "status": status, "iterations": iterations, "residuals": residuals,
             "problem": seqs}
 
@@ -970,8 +976,8 @@ def _latency_search(k0: int, k_max: int, n_free: int, n_signals: int, first: dic
     """The whole-step latency with the least cost, the continuous parameters refitted at each (warm-started
     from the nearest latency tried): steps doubling away from ``k0`` in the direction the cost falls, then
     a ternary search in the bracket. Its 95 % set (``low`` ... ``high``, steps) is where the profile cost
-    stays within :data:`CHI2_1_95` residual variances of the best (a profile-likelihood interval), walked
-    out step by step from the best. ``bounded``: the set ends below ``k_max`` (the data bound the latency)."""
+    stays within :data:`CHI2_1_95` residual variances of the best (a profile-likelihood interval), its edges
+    found by doubling steps out from the best, then bisection. ``bounded``: the set ends below ``k_max`` (the data bound the latency)."""
     tried = {k0: dict(first, ssr=_ssr(first["residuals"]))}
 
     def get(k: int) -> dict:
@@ -1011,12 +1017,29 @@ def _latency_search(k0: int, k_max: int, n_free: int, n_signals: int, first: dic
     # leaves is smooth): the variance is scaled by their correlation time, 1 + 2 sum of the autocorrelation
     # up to its first negative lag (the effective number of samples)
     rise = CHI2_1_95 * variance * _correlation_factor(get(best)["residuals"], n_signals)  # the rise bounding the 95 % set
-    low = best
-    while low > 0 and cost(low - 1) - cost(best) <= rise:
-        low -= 1
-    high = best
-    while high < k_max and cost(high + 1) - cost(best) <= rise:
-        high += 1
+
+    def edge(direction: int) -> int:
+        """The farthest step from the best, on one side, still within the set: steps doubling out from the best
+        until one is outside (or the search's end), then bisection (the profile cost rises away from its
+        minimum), so an unbounded or wide set costs a few refits, not one per step."""
+        inside, step = best, 1
+        while True:
+            k = min(max(best + direction * step, 0), k_max)
+            if k == inside:
+                return inside  # at the search's end (0 or k_max), still inside
+            if cost(k) - cost(best) > rise:
+                outside = k
+                break
+            inside, step = k, step * 2
+        while abs(outside - inside) > 1:
+            mid = (inside + outside) // 2
+            if cost(mid) - cost(best) <= rise:
+                inside = mid
+            else:
+                outside = mid
+        return inside
+
+    low, high = edge(-1), edge(1)
     # the half-width: the farthest latency in the set, and half a step of resolution
     half = max(best - low, high - best) + 0.5
     return dict(get(best), k=best, low=low, high=high, half_steps=half, bounded=high < k_max, tried=len(tried))
@@ -1030,9 +1053,16 @@ def identify(
     window_s: float = DEFAULT_WINDOW_S,
     holdout_s: float = 0.0,
     max_iterations: int = DEFAULT_MAX_ITERATIONS,
+    progress: Callable[[str], None] | None = None,
 ) -> Identification:
-    """Fit ``fit`` (default: the vehicle's default parameters) to ``record``; see the module docstring."""
+    """Fit ``fit`` (default: the vehicle's default parameters) to ``record``; see the module docstring.
+    ``progress``: called with a line at each stage of a long fit (the latency's search, step by step)."""
     sid = sysid()
+    started = time.monotonic()
+
+    def say(line: str) -> None:
+        if progress is not None:
+            progress(line)
     for name in fit or []:
         parameter = vehicle.parameter(name)
         if parameter.servo and vehicle.mode != "realistic":
@@ -1113,7 +1143,7 @@ def identify(
 
         params.add(sid.Parameter(p.name, value, low, high, frozen=p.name not in continuous, modifier=modifier))
 
-    def optimise(start, residual_fn, free):
+    def optimise(start, residual_fn, free, xtol=XTOL):
         """mujoco.sysid's Gauss-Newton from ``start`` over ``free``: (params, result, status, iterations, residuals)."""
         start = start.copy()
         for n in start.keys():
@@ -1123,7 +1153,7 @@ def identify(
         output = io.StringIO()
         with _quiet():
             opt, res = sid.optimize(start, residual_fn, optimizer="mujoco", verbose=False, max_iters=max_iterations,
-                                    output=output, x_scale=scale, xtol=XTOL)
+                                    output=output, x_scale=scale, xtol=xtol)
         status, _ = _status(output.getvalue())
         iterations = max(len(res.get("extras", {}).get("objective", [])) - 1, 0)  # one per step, then the end
         return opt, res, status, iterations, residual_fn(opt.as_vector(), opt)[0]
@@ -1173,12 +1203,28 @@ def identify(
 
     latency = None
     if stepped and status in CONVERGED:
+        # Each whole step tried refits only the servo's terms (what trades with a dead time), warm-started from
+        # the nearest step tried; the hull's stay at the continuous fit's. One joint refit at the best step.
+        search_free = [n for n in free if vehicle.parameter(n).servo] or None
+        say(f"fitted {', '.join(free) or 'nothing'} in {time.monotonic() - started:.1f} s; searching the servo"
+            f" latency in whole steps of {dt * 1e3:g} ms" + (f" ({', '.join(search_free)} refitted at each)"
+                                                              if search_free else ""))
+
+        def fit_at(k: int, start):
+            trial = _trial(k, start, problem, optimise, search_free, TRIAL_XTOL)
+            say(f"  latency {k * dt * 1e3:g} ms: cost {_rms(trial['residuals']) ** 2:.6g} ({trial['status']} after"
+                f" {trial['iterations']} iterations)")
+            return trial
+
         best = _latency_search(k_file, int(round(MAX_LATENCY_S / dt)), len(free), len(scales),
                                {"opt": opt_params, "result": result, "status": status, "iterations": iterations,
                                 "residuals": residuals, "problem": (fit_seq, held_seq, residual_fn, held_fn)},
-                               lambda k, start: _trial(k, start, problem, optimise, free or None))
+                               fit_at)
         if best["bounded"]:
             latency = best
+            if best["k"] != k_file and continuous:
+                say(f"refitting {', '.join(free)} at the best latency, {best['k'] * dt * 1e3:g} ms")
+                best = dict(best, **_trial(best["k"], best["opt"], problem, optimise, free))
             opt_params, result, status, iterations, residuals = (best["opt"], best["result"], best["status"],
                                                                  best["iterations"], best["residuals"])
             fit_seq, held_seq, residual_fn, held_fn = best["problem"]
