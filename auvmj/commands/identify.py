@@ -64,7 +64,8 @@ def _report_text(d: dict) -> str:
             low, high = p["range_95"]
             lines.append(f"  {p['name']:<17} {p['nominal']:>12.6g} {p['value']:>12.6g}   +- {p['interval_95']:<13.3g}"
                          f" {p['unit']} (whole steps of {p['resolution'] * 1e3:g} ms: the best of those tried, each with"
-                         f" the rest refitted; 95 % set {low * 1e3:g}-{high * 1e3:g} ms, +- half a step)")
+                         f" the servo's terms refitted, all at the best and the set's edges; 95 % set {low * 1e3:g}-{high * 1e3:g} ms,"
+                         " +- half a step)")
         elif p["fitted"]:
             lines.append(f"  {p['name']:<17} {p['nominal']:>12.6g} {p['value']:>12.6g}   +- {p['interval_95']:<13.3g}"
                          f" {p['unit']}")

@@ -32,8 +32,8 @@ How (every step is ``mujoco.sysid``'s):
   where the fit has no gradient: after the continuous fit, an outer search over whole steps replays the
   command that many steps later and refits the servo's own terms at each (the lag and rate limit, which
   trade with a dead time; the hull's held), warm-started from the nearest step tried (:func:`_latency_search`),
-  then one joint refit of everything at the best step; reported with its resolution and its 95 % set
-  (the profile of the servo's terms).
+  everything refitted at the best step and where the 95 % set's edges are decided; reported with its
+  resolution and that set (the profile likelihood's).
 
 REMUS 100 (``remus100``, :data:`REMUS_PARAMETERS`): the hydrodynamic terms of its model card, each read from
 and written to the MJCF fields that carry it; free in surge and heave, its windows start from the logged
@@ -972,13 +972,29 @@ def _trial(k: int, start, problem, optimise, free, xtol: float = XTOL) -> dict:
             "problem": seqs}
 
 
-def _latency_search(k0: int, k_max: int, n_free: int, n_signals: int, first: dict, fit_at: Callable) -> dict:
-    """The whole-step latency with the least cost, the continuous parameters refitted at each (warm-started
-    from the nearest latency tried): steps doubling away from ``k0`` in the direction the cost falls, then
-    a ternary search in the bracket. Its 95 % set (``low`` ... ``high``, steps) is where the profile cost
-    stays within :data:`CHI2_1_95` residual variances of the best (a profile-likelihood interval), its edges
-    found by doubling steps out from the best, then bisection. ``bounded``: the set ends below ``k_max`` (the data bound the latency)."""
+def _latency_search(k0: int, k_max: int, n_free: int, n_signals: int, first: dict, fit_at: Callable,
+                    refit_all: Callable | None = None) -> dict:
+    """The whole-step latency with the least cost, some parameters refitted at each by ``fit_at(k, start)``
+    (warm-started from the nearest latency tried): steps doubling away from ``k0`` in the direction the cost
+    falls, then a ternary search in the bracket. ``first``: the full fit at ``k0``. ``refit_all(k, start)``:
+    the full fit at ``k`` (None: ``fit_at`` is the full fit), done at the best step and wherever the set's
+    edge is decided, so the set is the full profile's: its 95 % set (``low`` ... ``high``, steps) is where
+    the profile cost stays within :data:`CHI2_1_95` residual variances of the best (a profile-likelihood
+    interval), its edges found by doubling steps out from the best, then bisection. A step the search
+    tried and found inside on its partial refit is inside on the full one (whose cost is no higher); any
+    other is decided on a full refit. ``bounded``: the set ends below ``k_max`` (the data bound the latency)."""
     tried = {k0: dict(first, ssr=_ssr(first["residuals"]))}
+    full = {k0: tried[k0]}
+
+    def full_fit(k: int, final: bool = False) -> dict:
+        """The full fit at ``k`` (``final``: the one reported, to the fit's own tolerance; an edge's is a cost)."""
+        if refit_all is None:
+            return get(k)
+        if k not in full or (final and not full[k].get("final", k == k0)):
+            start = tried[k]["opt"] if k in tried else tried[min(tried, key=lambda j: (abs(j - k), j))]["opt"]
+            trial = refit_all(k, start, final)
+            full[k] = dict(trial, ssr=_ssr(trial["residuals"]), final=final)
+        return full[k]
 
     def get(k: int) -> dict:
         if k not in tried:
@@ -1012,11 +1028,21 @@ def _latency_search(k0: int, k_max: int, n_free: int, n_signals: int, first: dic
         else:
             lo = m1
     best = min(range(lo, hi + 1), key=lambda k: (cost(k), k))
-    variance = cost(best) / max(_size(get(best)["residuals"]) - n_free - 1, 1)
+    at_best = full_fit(best, final=True)
+    variance = at_best["ssr"] / max(_size(at_best["residuals"]) - n_free - 1, 1)
     # the residuals are not white (each window's start is estimated from noisy samples, and what that
     # leaves is smooth): the variance is scaled by their correlation time, 1 + 2 sum of the autocorrelation
     # up to its first negative lag (the effective number of samples)
-    rise = CHI2_1_95 * variance * _correlation_factor(get(best)["residuals"], n_signals)  # the rise bounding the 95 % set
+    rise = CHI2_1_95 * variance * _correlation_factor(at_best["residuals"], n_signals)  # the rise bounding the 95 % set
+
+    def within(k: int) -> bool:
+        if not 0 <= k <= k_max:
+            return False
+        if refit_all is None:
+            return cost(k) - at_best["ssr"] <= rise
+        if k in tried and tried[k]["ssr"] - at_best["ssr"] <= rise:
+            return True  # inside on the partial refit the search already made: inside on the full one
+        return full_fit(k)["ssr"] - at_best["ssr"] <= rise  # an edge is decided on the full refit alone
 
     def edge(direction: int) -> int:
         """The farthest step from the best, on one side, still within the set: steps doubling out from the best
@@ -1027,13 +1053,13 @@ def _latency_search(k0: int, k_max: int, n_free: int, n_signals: int, first: dic
             k = min(max(best + direction * step, 0), k_max)
             if k == inside:
                 return inside  # at the search's end (0 or k_max), still inside
-            if cost(k) - cost(best) > rise:
+            if not within(k):
                 outside = k
                 break
             inside, step = k, step * 2
         while abs(outside - inside) > 1:
             mid = (inside + outside) // 2
-            if cost(mid) - cost(best) <= rise:
+            if within(mid):
                 inside = mid
             else:
                 outside = mid
@@ -1042,7 +1068,8 @@ def _latency_search(k0: int, k_max: int, n_free: int, n_signals: int, first: dic
     low, high = edge(-1), edge(1)
     # the half-width: the farthest latency in the set, and half a step of resolution
     half = max(best - low, high - best) + 0.5
-    return dict(get(best), k=best, low=low, high=high, half_steps=half, bounded=high < k_max, tried=len(tried))
+    return dict(at_best, k=best, low=low, high=high, half_steps=half, bounded=high < k_max,
+                tried=len(set(tried) | set(full)))
 
 
 def identify(
@@ -1204,7 +1231,8 @@ def identify(
     latency = None
     if stepped and status in CONVERGED:
         # Each whole step tried refits only the servo's terms (what trades with a dead time), warm-started from
-        # the nearest step tried; the hull's stay at the continuous fit's. One joint refit at the best step.
+        # the nearest step tried; the hull's stay at the continuous fit's. All are refitted at the best step
+        # and where the set's edge is decided (_latency_search's refit_all).
         search_free = [n for n in free if vehicle.parameter(n).servo] or None
         say(f"fitted {', '.join(free) or 'nothing'} in {time.monotonic() - started:.1f} s; searching the servo"
             f" latency in whole steps of {dt * 1e3:g} ms" + (f" ({', '.join(search_free)} refitted at each)"
@@ -1216,15 +1244,18 @@ def identify(
                 f" {trial['iterations']} iterations)")
             return trial
 
+        def refit_all(k: int, start, final: bool):
+            say(f"  latency {k * dt * 1e3:g} ms: refitting {', '.join(free)}")
+            trial = _trial(k, start, problem, optimise, free, XTOL if final else TRIAL_XTOL)
+            say(f"  latency {k * dt * 1e3:g} ms: cost {_rms(trial['residuals']) ** 2:.6g} with all refitted")
+            return trial
+
         best = _latency_search(k_file, int(round(MAX_LATENCY_S / dt)), len(free), len(scales),
                                {"opt": opt_params, "result": result, "status": status, "iterations": iterations,
                                 "residuals": residuals, "problem": (fit_seq, held_seq, residual_fn, held_fn)},
-                               fit_at)
+                               fit_at, refit_all if search_free and search_free != free else None)
         if best["bounded"]:
             latency = best
-            if best["k"] != k_file and continuous:
-                say(f"refitting {', '.join(free)} at the best latency, {best['k'] * dt * 1e3:g} ms")
-                best = dict(best, **_trial(best["k"], best["opt"], problem, optimise, free))
             opt_params, result, status, iterations, residuals = (best["opt"], best["result"], best["status"],
                                                                  best["iterations"], best["residuals"])
             fit_seq, held_seq, residual_fn, held_fn = best["problem"]
