@@ -64,8 +64,8 @@ def _report_text(d: dict) -> str:
             low, high = p["range_95"]
             lines.append(f"  {p['name']:<17} {p['nominal']:>12.6g} {p['value']:>12.6g}   +- {p['interval_95']:<13.3g}"
                          f" {p['unit']} (whole steps of {p['resolution'] * 1e3:g} ms: the best of those tried, each with"
-                         f" the servo's terms refitted, all at the best and the set's edges; 95 % set {low * 1e3:g}-{high * 1e3:g} ms,"
-                         " +- half a step)")
+                         " the servo's terms refitted, all at the best and the set's edges;"
+                         f" 95 % set {low * 1e3:g}-{high * 1e3:g} ms, +- half a step)")
         elif p["fitted"]:
             lines.append(f"  {p['name']:<17} {p['nominal']:>12.6g} {p['value']:>12.6g}   +- {p['interval_95']:<13.3g}"
                          f" {p['unit']}")
@@ -86,7 +86,8 @@ def _report_text(d: dict) -> str:
     elif plant["linearised"]:  # a vertical-plane vehicle: no closed form, its linearisation pitching alone
         lin, nom = plant["linearised"], plant["nominal"]
         lines.append("plant b / (s^2 + a1 s + a0), pitching alone (surge and heave held), linearised at the trim:")
-        lines.append(f"  the fitted file                    b = {lin['b']:.6g}, a1 = {lin['a1']:.6g}, a0 = {lin['a0']:.6g}")
+        lines.append(f"  the fitted file                    b = {lin['b']:.6g}, a1 = {lin['a1']:.6g},"
+                     f" a0 = {lin['a0']:.6g}")
         if nom:
             lines.append(f"  the starting vehicle               b = {nom['b']:.6g}, a1 = {nom['a1']:.6g},"
                          f" a0 = {nom['a0']:.6g}")

@@ -17,6 +17,7 @@ import json
 import math
 import sys
 import types
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -194,8 +195,11 @@ def test_a_servo_latency_the_fit_is_not_told_comes_back_within_its_interval(late
 
     vehicle = load_vehicle("paper")
     assert vehicle.nominal()["servo_latency"] == 0.0  # the model card's file: its one-step delay is timing
-    result = identify(latency_record, vehicle, ["servo_latency"])
+    said = []
+    result = identify(latency_record, vehicle, ["servo_latency"], progress=said.append)
     (p,) = [p for p in result.parameters if p.fitted]
+    tried = [line for line in said if line.strip().startswith("latency ")]  # the search says each step it tries
+    assert len(tried) >= 3 and any(line.strip().startswith(f"latency {LATENCY_STEPS:g} ms") for line in tried), said
     truth = LATENCY_STEPS * 1e-3
     assert p.name == "servo_latency" and p.resolution == pytest.approx(1e-3)
     assert p.value == pytest.approx(round(p.value / 1e-3) * 1e-3)  # whole steps
@@ -522,6 +526,18 @@ def test_a_remus_run_log_gives_its_vehicle_back(remus_trial, tmp_path):
         assert result["plant"]["nominal"][k] != pytest.approx(getattr(plant, k), rel=0.1)
     held, nominal = result["holdout_rms"], result["holdout_rms_nominal"]
     assert held["pitch"] < 2 * math.radians(0.02) and nominal["pitch"] > 5 * held["pitch"], (held, nominal)
+
+
+def test_a_remus_run_log_in_waves_is_one_line(tmp_path, capsys):
+    """A run in waves logs the speed and angle of attack through the waves' orbital flow, which the fit does not
+    replay: one line, exit 2, before any fit."""
+    scenario = Path(__file__).resolve().parents[2] / "scenarios" / "remus100_depth_change_waves.toml"
+    code, _, err = cli(capsys, "run", "--scenario", str(scenario), "--duration", "0.5",
+                       "--log", str(tmp_path / "waves.mcap"))
+    assert code == 0, err
+    code, _, err = cli(capsys, "identify", str(tmp_path / "waves.mcap"), "--vehicle", "remus100")
+    line = one_error_line(err, "identify")
+    assert code == 2 and "a run in waves (1 m significant height)" in line and "does not replay" in line, line
 
 
 # --- (3) what cannot be identified, bad input, no convergence --------------------------------------
