@@ -125,7 +125,9 @@ def test_waves_reach_remus_through_the_flow(remus):
 
     config = episode_config(waves)
     c = conditions(config, remus)
-    assert c["flow"].shape[1] == 3 and np.max(np.abs(c["flow"])) > 0.05
+    frame = c["water_frame"]  # flown in the frame that moves with the water (auvmj.sim.disturbance.water_frame)
+    assert frame.acceleration.shape == (8000, 3) and np.max(np.abs(frame.acceleration)) > 0.05
+    assert np.max(np.abs(frame.displacement)) > 0.05
     assert c["disturbance"] is None or not np.any(c["disturbance"])  # no pendulum moment on this vehicle
     rough = run_episode(config, model=remus)
     assert np.max(np.abs(calm.signals["theta"])) < 1e-6
@@ -171,5 +173,5 @@ def test_the_shipped_depth_scenarios_run_as_the_page_says(remus):
     change = figures["remus100_depth_change"].metrics
     assert change.overshoot_pct == pytest.approx(0.0, abs=0.05) and change.settling_time_s == pytest.approx(38, abs=0.5)
     waves = figures["remus100_depth_change_waves"]
-    assert waves.metrics.overshoot_pct == pytest.approx(8.7, abs=0.1)
-    assert waves.depth_figures["lowest_speed_m_s"] == pytest.approx(1.22, abs=0.01)
+    assert waves.metrics.overshoot_pct == pytest.approx(7.4, abs=0.1)  # the page: 7.4 %, 1.20 m/s through the water
+    assert waves.depth_figures["lowest_speed_m_s"] == pytest.approx(1.205, abs=0.005)
