@@ -211,6 +211,22 @@ def test_a_servo_latency_the_fit_is_not_told_comes_back_within_its_interval(late
     assert f'delay="{steps * 1e-3!r}" nsample="{steps}"' in fitted_xml(result)
 
 
+def test_a_long_fit_says_where_it_is_on_a_terminal_only(latency_record, tmp_path, capsys, monkeypatch):
+    """``auvmj identify`` prints the latency search's progress on stderr when stderr is a terminal, and nothing
+    there otherwise (a pipe, a file: the one-line error contract stays)."""
+    r = latency_record
+    _csv(tmp_path / "latency.csv", r.time_s, **{f"{k}_rad" if k != "pitch_rate" else "pitch_rate_rad_s": v
+                                                 for k, v in r.signals.items()})
+    args = ("identify", str(tmp_path / "latency.csv"), "--vehicle", "paper", "--fit", "servo_latency", "--json")
+    code, out, err = cli(capsys, *args)
+    assert code == 0 and err == "" and json.loads(out)["parameters"]
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    code, out, err = cli(capsys, *args)
+    lines = err.splitlines()
+    assert code == 0 and lines and all(line.startswith("auvmj identify: ") for line in lines), err
+    assert any(f"latency {LATENCY_STEPS} ms: cost" in line for line in lines), err
+
+
 def test_the_latency_s_timing_correction_is_the_calibration_s():
     from auvmj.studies import identify
     from auvmj.vehicle.calibration import REALISTIC_COMMAND_DELAY_STEPS
