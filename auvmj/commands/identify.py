@@ -26,7 +26,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fit", nargs="+", default=None, metavar="NAME",
                         help="the parameters to fit, as the model card names them (paper: BG D M_delta servo_lag"
                              " servo_rate_limit servo_latency; remus100: 'M_q|q|' M_qdot Z_uud M_uw 'Z_w|w|' 'X_u|u|'"
-                             " servo_lag servo_rate_limit servo_latency); default: paper's five first, remus100's"
+                             " servo_lag servo_rate_limit servo_latency); default: paper's six, remus100's"
                              " four first, those the data excite")
     parser.add_argument("--out", default=None, metavar="FILE.xml", help="write the calibrated vehicle file here")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
@@ -64,7 +64,8 @@ def _report_text(d: dict) -> str:
             low, high = p["range_95"]
             lines.append(f"  {p['name']:<17} {p['nominal']:>12.6g} {p['value']:>12.6g}   +- {p['interval_95']:<13.3g}"
                          f" {p['unit']} (whole steps of {p['resolution'] * 1e3:g} ms: the best of those tried, each with"
-                         f" the rest refitted; 95 % set {low * 1e3:g}-{high * 1e3:g} ms, +- half a step)")
+                         " the servo's terms refitted, all at the best and the set's edges;"
+                         f" 95 % set {low * 1e3:g}-{high * 1e3:g} ms, +- half a step)")
         elif p["fitted"]:
             lines.append(f"  {p['name']:<17} {p['nominal']:>12.6g} {p['value']:>12.6g}   +- {p['interval_95']:<13.3g}"
                          f" {p['unit']}")
@@ -82,6 +83,14 @@ def _report_text(d: dict) -> str:
             worst = max(abs(lin[k] - f[k]) / abs(f[k]) for k in ("b", "a1", "a0") if f[k])
             lines.append(f"  the fitted file, linearised        b = {lin['b']:.6g}, a1 = {lin['a1']:.6g},"
                          f" a0 = {lin['a0']:.6g} (within {worst:.2g} of the above)")
+    elif plant["linearised"]:  # a vertical-plane vehicle: no closed form, its linearisation pitching alone
+        lin, nom = plant["linearised"], plant["nominal"]
+        lines.append("plant b / (s^2 + a1 s + a0), pitching alone (surge and heave held), linearised at the trim:")
+        lines.append(f"  the fitted file                    b = {lin['b']:.6g}, a1 = {lin['a1']:.6g},"
+                     f" a0 = {lin['a0']:.6g}")
+        if nom:
+            lines.append(f"  the starting vehicle               b = {nom['b']:.6g}, a1 = {nom['a1']:.6g},"
+                         f" a0 = {nom['a0']:.6g}")
     units = {"pitch": ("deg", 180 / math.pi), "pitch_rate": ("deg/s", 180 / math.pi),
              "stern_plane_angle": ("deg", 180 / math.pi), "depth": ("m", 1.0), "surge_velocity": ("m/s", 1.0),
              "heave_velocity": ("m/s", 1.0)}
@@ -122,6 +131,8 @@ def run(args: argparse.Namespace) -> int:
     options = {"window_s": window, "holdout_s": holdout}
     if args.max_iterations is not None:
         options["max_iterations"] = args.max_iterations
+    if sys.stderr.isatty():  # a long fit (the latency's search) says where it is; never into a pipe or a file
+        options["progress"] = lambda line: print(f"auvmj {NAME}: {line}", file=sys.stderr, flush=True)
     failed = None
     try:
         ident = study.identify(record, vehicle, args.fit, **options)

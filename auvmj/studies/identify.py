@@ -20,17 +20,20 @@ How (every step is ``mujoco.sysid``'s):
   (``mujoco.rollout``), at the measured times, per signal divided by that signal's RMS over the fitted
   data (so pitch and plane angle weigh alike whatever their units); the fit is
   :func:`mujoco.sysid.optimize` (MuJoCo's Gauss-Newton with box bounds) and the 95 % intervals
-  :func:`mujoco.sysid.calculate_intervals` (from the Jacobian at the optimum and the residual's variance);
+  :func:`mujoco.sysid.calculate_intervals` (from the Jacobian at the optimum and the residual's variance,
+  scaled by the residuals' correlation time: they are not white);
 - a parameter whose interval is wider than :data:`MAX_RELATIVE_INTERVAL` of its value or the file's, the larger (or infinite:
   the data do not move the fit at all, as a rate limit the command never reaches) is not identified:
   one the user named with ``fit`` is an :class:`UnidentifiableError`; a default one is put back to
   its nominal value, reported as such, and the others are fitted again without it;
 - the last ``holdout_s`` seconds are not fitted: the same windows there, simulated with the fitted
   and with the nominal vehicle, give the hold-out error;
-- the servo's latency (``servo_latency``, named with ``fit`` only) moves in whole physics steps, where the
-  fit has no gradient: an outer search over whole steps replays the command that many steps later and
-  refits the rest at each (:func:`_latency_search`); reported with its resolution and its profile-likelihood
-  95 % set.
+- the servo's latency (``servo_latency``, among the paper vehicle's defaults) moves in whole physics steps,
+  where the fit has no gradient: after the continuous fit, an outer search over whole steps replays the
+  command that many steps later and refits the servo's own terms at each (the lag and rate limit, which
+  trade with a dead time; the hull's held), warm-started from the nearest step tried (:func:`_latency_search`),
+  everything refitted at the best step and where the 95 % set's edges are decided; reported with its
+  resolution and that set (the profile likelihood's).
 
 REMUS 100 (``remus100``, :data:`REMUS_PARAMETERS`): the hydrodynamic terms of its model card, each read from
 and written to the MJCF fields that carry it; free in surge and heave, its windows start from the logged
@@ -48,6 +51,7 @@ import contextlib
 import io
 import math
 import re
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from dataclasses import replace as dataclasses_replace
@@ -66,6 +70,10 @@ MIN_WINDOWS = 2
 # Stop when a Gauss-Newton step moves the (scaled) parameters by less than this, relative: far below
 # the intervals that noisy data leave (mujoco.minimize's default, 1e-8, spends iterations on nothing).
 XTOL = 1e-6
+# The latency search's refits at each whole step start next to their optimum (the nearest step's): stopped at
+# 1e-4 (relative), where the cost is settled to ~1e-8 of itself; at 1e-6 the last Gauss-Newton step's ratio is
+# rounding noise and mujoco.minimize spends tens of evaluations raising its regularisation.
+TRIAL_XTOL = 1e-4
 LEAD_LAGS = 6.0  # each window is simulated from this many servo lags before it (its servo state settles: e^-6)
 # mujoco.minimize's stops that are a converged fit (MAX_ITER and FACTORIZATION_FAILED are not); NO_IMPROVEMENT
 # is the Gauss-Newton step finding nothing better at any regularisation: at the optimum, with noisy data.
@@ -250,8 +258,7 @@ PAPER_PARAMETERS = (
     FitParameter("servo_rate_limit", "rad/s", "servo rate limit", _read_rate, _write_rate,
                  lambda spec, nominal: (0.05, 20.0), servo=True),
     FitParameter("servo_latency", "s", "servo latency (dead time before the servo acts on a command)", _read_latency,
-                 _write_latency, lambda spec, nominal: (0.0, MAX_LATENCY_S), servo=True, steps=True,
-                 default=False),  # named with --fit only: every whole step tried is a full refit of the rest
+                 _write_latency, lambda spec, nominal: (0.0, MAX_LATENCY_S), servo=True, steps=True),
 )
 
 
@@ -830,6 +837,7 @@ class Identification:
     plant_from_parameters: dict[str, float] = field(default_factory=dict)
     plant_interval: dict[str, float] = field(default_factory=dict)
     plant_linearised: dict[str, float] = field(default_factory=dict)
+    plant_nominal: dict[str, float] = field(default_factory=dict)  # a vertical-plane vehicle's, before the fit
     windows_fitted: int = 0
     windows_held_out: int = 0
     # for the writer and the report
@@ -850,7 +858,7 @@ class Identification:
                     "cost_initial": self.cost_initial, "cost_final": self.cost_final},
             "parameters": [p.to_json() for p in self.parameters],
             "plant": {"from_parameters": self.plant_from_parameters, "interval_95": self.plant_interval,
-                      "linearised": self.plant_linearised},
+                      "linearised": self.plant_linearised, "nominal": self.plant_nominal},
             "residual_rms": self.fit_rms,
             "holdout_rms": self.holdout_rms,
             "holdout_rms_nominal": self.holdout_rms_nominal,
@@ -941,24 +949,52 @@ def _correlation_factor(residuals, n_signals: int) -> float:
     return float(np.mean(factors)) if factors else 1.0
 
 
-def _trial(k: int, start, problem, optimise, free) -> dict:
+def _intervals(residuals, jac, n_signals: int) -> tuple[np.ndarray, np.ndarray]:
+    """``mujoco.sysid.calculate_intervals`` (the covariance and the 95 % half-widths from the Jacobian and the
+    residuals' variance, as if the residuals were white), with the variance scaled by the residuals'
+    correlation time (:func:`_correlation_factor`): they are not white (each window starts from a state
+    estimated from noisy samples, and what that leaves is smooth over the window), so the data hold fewer
+    independent samples than values. Measured: 7 on the quick path's paper trial, 21 on a REMUS 100 run log
+    (whose plane angle and depth are noiseless); the half-widths widen by its square root."""
+    factor = _correlation_factor(residuals, n_signals)
+    covariance, half = sysid().calculate_intervals(residuals, jac)
+    return np.asarray(covariance) * factor, np.asarray(half) * math.sqrt(factor)
+
+
+def _trial(k: int, start, problem, optimise, free, xtol: float = XTOL) -> dict:
     """The continuous fit with a latency of ``k`` steps, from ``start`` (``free`` None: nothing refitted)."""
     seqs = problem(k)
     if free is None:
         return {"opt": start, "result": None, "status": "DX_TOL", "iterations": 0,
                 "residuals": seqs[2](start.as_vector(), start)[0], "problem": seqs}
-    opt, res, status, iterations, residuals = optimise(start, seqs[2], free)
+    opt, res, status, iterations, residuals = optimise(start, seqs[2], free, xtol)
     return {"opt": opt, "result": res, "status": status, "iterations": iterations, "residuals": residuals,
             "problem": seqs}
 
 
-def _latency_search(k0: int, k_max: int, n_free: int, n_signals: int, first: dict, fit_at: Callable) -> dict:
-    """The whole-step latency with the least cost, the continuous parameters refitted at each (warm-started
-    from the nearest latency tried): steps doubling away from ``k0`` in the direction the cost falls, then
-    a ternary search in the bracket. Its 95 % set (``low`` ... ``high``, steps) is where the profile cost
-    stays within :data:`CHI2_1_95` residual variances of the best (a profile-likelihood interval), walked
-    out step by step from the best. ``bounded``: the set ends below ``k_max`` (the data bound the latency)."""
+def _latency_search(k0: int, k_max: int, n_free: int, n_signals: int, first: dict, fit_at: Callable,
+                    refit_all: Callable | None = None) -> dict:
+    """The whole-step latency with the least cost, some parameters refitted at each by ``fit_at(k, start)``
+    (warm-started from the nearest latency tried): steps doubling away from ``k0`` in the direction the cost
+    falls, then a ternary search in the bracket. ``first``: the full fit at ``k0``. ``refit_all(k, start)``:
+    the full fit at ``k`` (None: ``fit_at`` is the full fit), done at the best step and wherever the set's
+    edge is decided, so the set is the full profile's: its 95 % set (``low`` ... ``high``, steps) is where
+    the profile cost stays within :data:`CHI2_1_95` residual variances of the best (a profile-likelihood
+    interval), its edges found by doubling steps out from the best, then bisection. A step the search
+    tried and found inside on its partial refit is inside on the full one (whose cost is no higher); any
+    other is decided on a full refit. ``bounded``: the set ends below ``k_max`` (the data bound the latency)."""
     tried = {k0: dict(first, ssr=_ssr(first["residuals"]))}
+    full = {k0: tried[k0]}
+
+    def full_fit(k: int, final: bool = False) -> dict:
+        """The full fit at ``k`` (``final``: the one reported, to the fit's own tolerance; an edge's is a cost)."""
+        if refit_all is None:
+            return get(k)
+        if k not in full or (final and not full[k].get("final", k == k0)):
+            start = tried[k]["opt"] if k in tried else tried[min(tried, key=lambda j: (abs(j - k), j))]["opt"]
+            trial = refit_all(k, start, final)
+            full[k] = dict(trial, ssr=_ssr(trial["residuals"]), final=final)
+        return full[k]
 
     def get(k: int) -> dict:
         if k not in tried:
@@ -992,20 +1028,48 @@ def _latency_search(k0: int, k_max: int, n_free: int, n_signals: int, first: dic
         else:
             lo = m1
     best = min(range(lo, hi + 1), key=lambda k: (cost(k), k))
-    variance = cost(best) / max(_size(get(best)["residuals"]) - n_free - 1, 1)
+    at_best = full_fit(best, final=True)
+    variance = at_best["ssr"] / max(_size(at_best["residuals"]) - n_free - 1, 1)
     # the residuals are not white (each window's start is estimated from noisy samples, and what that
     # leaves is smooth): the variance is scaled by their correlation time, 1 + 2 sum of the autocorrelation
     # up to its first negative lag (the effective number of samples)
-    rise = CHI2_1_95 * variance * _correlation_factor(get(best)["residuals"], n_signals)  # the rise bounding the 95 % set
-    low = best
-    while low > 0 and cost(low - 1) - cost(best) <= rise:
-        low -= 1
-    high = best
-    while high < k_max and cost(high + 1) - cost(best) <= rise:
-        high += 1
+    rise = CHI2_1_95 * variance * _correlation_factor(at_best["residuals"], n_signals)  # the rise bounding the 95 % set
+
+    def within(k: int) -> bool:
+        if not 0 <= k <= k_max:
+            return False
+        if refit_all is None:
+            return cost(k) - at_best["ssr"] <= rise
+        if k in tried and tried[k]["ssr"] - at_best["ssr"] <= rise:
+            return True  # inside on the partial refit the search already made: inside on the full one
+        return full_fit(k)["ssr"] - at_best["ssr"] <= rise  # an edge is decided on the full refit alone
+
+    def edge(direction: int) -> int:
+        """The farthest step from the best, on one side, still within the set: steps doubling out from the best
+        until one is outside (or the search's end), then bisection (the profile cost rises away from its
+        minimum), so an unbounded or wide set costs a few refits, not one per step."""
+        inside, step = best, 1
+        while True:
+            k = min(max(best + direction * step, 0), k_max)
+            if k == inside:
+                return inside  # at the search's end (0 or k_max), still inside
+            if not within(k):
+                outside = k
+                break
+            inside, step = k, step * 2
+        while abs(outside - inside) > 1:
+            mid = (inside + outside) // 2
+            if within(mid):
+                inside = mid
+            else:
+                outside = mid
+        return inside
+
+    low, high = edge(-1), edge(1)
     # the half-width: the farthest latency in the set, and half a step of resolution
     half = max(best - low, high - best) + 0.5
-    return dict(get(best), k=best, low=low, high=high, half_steps=half, bounded=high < k_max, tried=len(tried))
+    return dict(at_best, k=best, low=low, high=high, half_steps=half, bounded=high < k_max,
+                tried=len(set(tried) | set(full)))
 
 
 def identify(
@@ -1016,9 +1080,16 @@ def identify(
     window_s: float = DEFAULT_WINDOW_S,
     holdout_s: float = 0.0,
     max_iterations: int = DEFAULT_MAX_ITERATIONS,
+    progress: Callable[[str], None] | None = None,
 ) -> Identification:
-    """Fit ``fit`` (default: the vehicle's default parameters) to ``record``; see the module docstring."""
+    """Fit ``fit`` (default: the vehicle's default parameters) to ``record``; see the module docstring.
+    ``progress``: called with a line at each stage of a long fit (the latency's search, step by step)."""
     sid = sysid()
+    started = time.monotonic()
+
+    def say(line: str) -> None:
+        if progress is not None:
+            progress(line)
     for name in fit or []:
         parameter = vehicle.parameter(name)
         if parameter.servo and vehicle.mode != "realistic":
@@ -1099,7 +1170,7 @@ def identify(
 
         params.add(sid.Parameter(p.name, value, low, high, frozen=p.name not in continuous, modifier=modifier))
 
-    def optimise(start, residual_fn, free):
+    def optimise(start, residual_fn, free, xtol=XTOL):
         """mujoco.sysid's Gauss-Newton from ``start`` over ``free``: (params, result, status, iterations, residuals)."""
         start = start.copy()
         for n in start.keys():
@@ -1109,7 +1180,7 @@ def identify(
         output = io.StringIO()
         with _quiet():
             opt, res = sid.optimize(start, residual_fn, optimizer="mujoco", verbose=False, max_iters=max_iterations,
-                                    output=output, x_scale=scale, xtol=XTOL)
+                                    output=output, x_scale=scale, xtol=xtol)
         status, _ = _status(output.getvalue())
         iterations = max(len(res.get("extras", {}).get("objective", [])) - 1, 0)  # one per step, then the end
         return opt, res, status, iterations, residual_fn(opt.as_vector(), opt)[0]
@@ -1128,7 +1199,7 @@ def identify(
             params[n].value = params[n].nominal.copy()
         opt_params, result, status, iterations, residuals = optimise(params, residual_fn, free)
         with np.errstate(invalid="ignore", divide="ignore"):  # a zero Jacobian (nothing moves the fit): NaN, below
-            _, intervals = sid.calculate_intervals(residuals, result.jac)
+            _, intervals = _intervals(residuals, result.jac, len(scales))
         if status not in CONVERGED:
             break  # reported below with the figures it reached
         wide = {}
@@ -1159,10 +1230,30 @@ def identify(
 
     latency = None
     if stepped and status in CONVERGED:
+        # Each whole step tried refits only the servo's terms (what trades with a dead time), warm-started from
+        # the nearest step tried; the hull's stay at the continuous fit's. All are refitted at the best step
+        # and where the set's edge is decided (_latency_search's refit_all).
+        search_free = [n for n in free if vehicle.parameter(n).servo] or None
+        say(f"fitted {', '.join(free) or 'nothing'} in {time.monotonic() - started:.1f} s; searching the servo"
+            f" latency in whole steps of {dt * 1e3:g} ms" + (f" ({', '.join(search_free)} refitted at each)"
+                                                              if search_free else ""))
+
+        def fit_at(k: int, start):
+            trial = _trial(k, start, problem, optimise, search_free, TRIAL_XTOL)
+            say(f"  latency {k * dt * 1e3:g} ms: cost {_rms(trial['residuals']) ** 2:.6g} ({trial['status']} after"
+                f" {trial['iterations']} iterations)")
+            return trial
+
+        def refit_all(k: int, start, final: bool):
+            say(f"  latency {k * dt * 1e3:g} ms: refitting {', '.join(free)}")
+            trial = _trial(k, start, problem, optimise, free, XTOL if final else TRIAL_XTOL)
+            say(f"  latency {k * dt * 1e3:g} ms: cost {_rms(trial['residuals']) ** 2:.6g} with all refitted")
+            return trial
+
         best = _latency_search(k_file, int(round(MAX_LATENCY_S / dt)), len(free), len(scales),
                                {"opt": opt_params, "result": result, "status": status, "iterations": iterations,
                                 "residuals": residuals, "problem": (fit_seq, held_seq, residual_fn, held_fn)},
-                               lambda k, start: _trial(k, start, problem, optimise, free or None))
+                               fit_at, refit_all if search_free and search_free != free else None)
         if best["bounded"]:
             latency = best
             opt_params, result, status, iterations, residuals = (best["opt"], best["result"], best["status"],
@@ -1170,7 +1261,7 @@ def identify(
             fit_seq, held_seq, residual_fn, held_fn = best["problem"]
             if continuous:
                 with np.errstate(invalid="ignore", divide="ignore"):
-                    _, intervals = sid.calculate_intervals(residuals, result.jac)
+                    _, intervals = _intervals(residuals, result.jac, len(scales))
         else:
             reason = (f"the fit's cost is as good at {MAX_LATENCY_S * 1e3:g} ms as at the best latency"
                       f" ({best['k'] * dt * 1e3:g} ms): the data do not bound it")
@@ -1218,7 +1309,7 @@ def identify(
     covariance = np.zeros((0, 0))
     if result is not None:
         with np.errstate(invalid="ignore", divide="ignore"):
-            covariance = sid.calculate_intervals(residuals, result.jac)[0]
+            covariance = _intervals(residuals, result.jac, len(scales))[0]
     _plants(ident, opt_params, free, covariance)
     if not converged:
         raise NotConvergedError(
@@ -1278,9 +1369,28 @@ def plant_of_parameters(model, bg: float, damping: float, moment: float) -> dict
     return {"b": c.b, "a1": c.a1, "a0": c.a0}
 
 
+def pitch_only_of(model, label: str) -> dict[str, float]:
+    """A vertical-plane vehicle's b / (s^2 + a1 s + a0) pitching alone (surge and heave held), from its own
+    linearisation at its trim keyframe (:func:`auvmj.vehicle.vehicle_file.pitch_only_plant`, what the testbed
+    designs on for a REMUS 100 file)."""
+    from auvmj.vehicle import vehicle_file as vf
+    from auvmj.vehicle.linearise import SPEED_NUMERIC, VERTICAL_PLANE_KIND
+    from auvmj.vehicle.remus100 import linearise_model
+
+    speed = vf.custom_numeric(model, SPEED_NUMERIC)
+    f = vf.VehicleFile(label, "", model, VERTICAL_PLANE_KIND, "realistic", float(speed[0]) if speed else math.nan,
+                       None)
+    plant = vf.pitch_only_plant(f, *linearise_model(model))
+    return {"b": plant.b, "a1": plant.a1, "a0": plant.a0}
+
+
 def _plants(ident: Identification, opt_params, free: list[str], covariance: np.ndarray) -> None:
     vehicle = ident._vehicle
     model = vehicle.model
+    if vehicle.free_hull:  # no closed form: the fitted file's own linearisation, pitching alone
+        ident.plant_linearised = pitch_only_of(fitted_model(ident), vehicle.label)
+        ident.plant_nominal = pitch_only_of(model, vehicle.label)
+        return
     values = {n: float(opt_params[n].value[0]) for n in ("BG", "D", "M_delta") if n in opt_params}
     if len(values) < 3:
         return
