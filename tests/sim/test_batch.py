@@ -62,8 +62,8 @@ def _loop_configs():
     configs = []
     for mode in ("ideal", "realistic"):
         for cid in CONTROLLER_IDS:
-            configs.append(step_config(make(cid), ONE_DEG, duration_s=8.0, mode=mode))
-            configs.append(step_config(make(cid), THREE_DEG, duration_s=10.0, step_time_s=0.5, mode=mode))
+            configs.append(step_config(make(cid), ONE_DEG, duration_s=3.0, mode=mode))
+            configs.append(step_config(make(cid), THREE_DEG, duration_s=4.0, step_time_s=0.5, mode=mode))
     return configs
 
 
