@@ -1429,18 +1429,37 @@ def _apply(ident: Identification):
 
 def fitted_model(ident: Identification):
     """The fitted vehicle compiled, without a latency beyond the file's timing correction (the plant
-    b / (s^2 + a1 s + a0) holds no dead time; a longer history buffer is not linearised either)."""
+    b / (s^2 + a1 s + a0) holds no dead time; a longer history buffer is not linearised either); a
+    vertical-plane vehicle's trim keyframe solved again for the fitted terms (:func:`_retrimmed`)."""
     spec = _apply(ident)
     if ident.mode != "realistic" or spec.actuator(_ACTUATOR) is None:
-        return spec.compile()
+        return _retrimmed(ident, spec.compile())
     actuator = spec.actuator(_ACTUATOR)
     delay, nsample = actuator.delay, actuator.nsample
     steps = _timing_steps(spec)
     actuator.delay, actuator.nsample = steps * ident.timestep, max(1, steps) if steps else nsample * 0
     try:
-        return spec.compile()
+        return _retrimmed(ident, spec.compile())
     finally:
         actuator.delay, actuator.nsample = delay, nsample
+
+
+def _retrimmed(ident: Identification, model):
+    """``model`` with its trim keyframe solved again where the hull is free in surge and heave: a fitted fin
+    lift (``Z_uud``) or Munk term (``M_uw``) moves REMUS 100's equilibrium, and a keyframe that is no trim is
+    refused by every command (:func:`auvmj.vehicle.vehicle_file.solve_vertical_plane_trim`)."""
+    if not ident._vehicle.free_hull:
+        return model
+    import mujoco
+
+    from auvmj.vehicle.linearise import TRIM_KEYFRAME
+    from auvmj.vehicle.vehicle_file import solve_vertical_plane_trim
+
+    trim = solve_vertical_plane_trim(model, f"the vehicle fitted to {ident.source}")
+    key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, TRIM_KEYFRAME)
+    model.key_qpos[key], model.key_qvel[key], model.key_act[key], model.key_ctrl[key] = (
+        trim.qpos, trim.qvel, trim.act, trim.ctrl)
+    return model
 
 
 def _set_word(element, attribute: str, index: int, value: float, where: str) -> None:
@@ -1472,6 +1491,15 @@ def _remus_fitted_xml(ident: Identification) -> str:
     for geom in (_FIN, _FIN_TRIM, _BODY_LIFT):
         words(root.find(f".//geom[@name='{geom}']"), "fluidcoef", spec.geom(geom).fluid_coefs)
     words(root.find(f".//geom[@name='{_BODY_LIFT}']"), "pos", spec.geom(_BODY_LIFT).pos)
+    # the trim solved again for the fitted terms (their fin lift and Munk moment move it): the keyframe's arrays
+    import mujoco
+
+    from auvmj.vehicle.linearise import TRIM_KEYFRAME
+
+    trimmed = _retrimmed(ident, mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode")))
+    key = mujoco.mj_name2id(trimmed, mujoco.mjtObj.mjOBJ_KEY, TRIM_KEYFRAME)
+    for attribute in ("qpos", "qvel", "act", "ctrl"):
+        words(root.find(f".//key[@name='{TRIM_KEYFRAME}']"), attribute, getattr(trimmed, f"key_{attribute}")[key])
     values = {p.name: p.value for p in ident.parameters}
     servo = root.find(f".//dcmotor[@name='{_ACTUATOR}']")
     _set_word(servo, "inductance", 1, values["servo_lag"], where)
@@ -1486,7 +1514,7 @@ def _remus_fitted_xml(ident: Identification) -> str:
         for p in ident.parameters)
     header = (f"<!-- Written by `auvmj identify` (auvmj.studies.identify) from {ident.source} ({ident.kind}),"
               f" starting from the vehicle {ident.vehicle}.\n     Fitted with mujoco.sysid (Prestero's terms, his"
-              f" signs and units):\n{rows}\n     The trim keyframe is the starting vehicle's. Model card:"
+              f" signs and units):\n{rows}\n     The trim keyframe is solved again for the fitted terms. Model card:"
               f" {vehicle.kind.card}. -->\n")
     return header + ET.tostring(root, encoding="unicode") + "\n"
 

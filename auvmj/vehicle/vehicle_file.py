@@ -216,8 +216,7 @@ def _check_trim(f: VehicleFile) -> None:
             raise InputError(f"{f.label}: the hull on a hinge trims level with its plane centred, but its keyframe "
                              f"{TRIM_KEYFRAME!r} sets {' and '.join(off)} off zero")
     else:
-        velocity = d.sensordata[m.sensor_adr[_id(m, "sensor", "body_velocity")]:][:3]
-        speed = float(math.hypot(velocity[0], velocity[2]))
+        speed = _speed(m, d)
         if abs(speed - f.cruise_speed_m_s) > SPEED_TOLERANCE * f.cruise_speed_m_s:
             raise InputError(f"{f.label}: its keyframe {TRIM_KEYFRAME!r} flies at {speed:.6g} m/s, not the "
                              f"{f.cruise_speed_m_s:g} m/s its {SPEED_NUMERIC} records")
@@ -365,6 +364,74 @@ def plane_trim(f: VehicleFile) -> tuple[float, float, float]:
     key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, TRIM_KEYFRAME)
     return (float(m.key_qpos[key, _qpos(m, PITCH_JOINT)]), float(m.key_qpos[key, _qpos(m, HINGE_JOINT)]),
             float(m.key_ctrl[key, _id(m, "actuator", "propeller")]))
+
+
+@dataclass(frozen=True)
+class Retrim:
+    """A ``vertical_plane`` model's trim keyframe solved again (:func:`solve_vertical_plane_trim`): the arrays
+    of its ``<key>`` and the hull's largest acceleration left there (m/s^2 or rad/s^2)."""
+
+    qpos: np.ndarray
+    qvel: np.ndarray
+    act: np.ndarray
+    ctrl: np.ndarray
+    residual: float
+
+
+def solve_vertical_plane_trim(m: mujoco.MjModel, where: str) -> Retrim:
+    """The trim of a ``vertical_plane`` model whose equilibrium an edit moved (a fitted fin lift or Munk term):
+    the pitch, plane angle and propeller thrust at which the hull has no surge, heave or pitch acceleration,
+    at the keyframe's velocity (level flight at its speed, no pitch rate) with the centre of buoyancy where
+    the keyframe has it, solved from the keyframe's values (scipy's ``fsolve``, as the REMUS 100 builder
+    solves its own). The servo's states and command are the plane angle, as the builder writes them.
+    :class:`InputError` naming ``where`` if no trim exists inside the plane's limit."""
+    from scipy import optimize
+
+    key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, TRIM_KEYFRAME)
+    if key < 0:
+        raise InputError(f"{where}: the file has no keyframe {TRIM_KEYFRAME!r} to solve the trim from")
+    d = mujoco.MjData(m)
+    pitch, hinge = _qpos(m, PITCH_JOINT), _qpos(m, HINGE_JOINT)
+    plane, propeller = _id(m, "actuator", ACTUATOR), _id(m, "actuator", "propeller")
+    act = slice(int(m.actuator_actadr[plane]), int(m.actuator_actadr[plane] + m.actuator_actnum[plane]))
+    hull = [_dof(m, j) for j in ("surge", "heave", PITCH_JOINT)]
+    slides = [_qpos(m, j) for j in ("surge", "heave")]
+    cb = _id(m, "site", "centre_of_buoyancy")
+
+    def load(p: np.ndarray) -> None:
+        theta, delta, thrust = p
+        mujoco.mj_resetDataKeyframe(m, d, key)
+        d.qpos[pitch], d.qpos[hinge] = theta, delta
+        d.act[act] = delta
+        d.ctrl[plane], d.ctrl[propeller] = delta, thrust
+        mujoco.mj_forward(m, d)
+
+    start = np.array([m.key_qpos[key, pitch], m.key_qpos[key, hinge], m.key_ctrl[key, propeller]], dtype=float)
+    load(start)
+    cb0 = d.site_xpos[cb].copy()
+
+    def residual(p: np.ndarray) -> np.ndarray:
+        load(p)
+        return d.qacc[hull].copy()
+
+    solution, _, found, _ = optimize.fsolve(residual, start, xtol=1e-12, full_output=True)
+    worst = float(np.max(np.abs(residual(solution))))
+    limit = float(np.max(np.abs(m.actuator_ctrlrange[plane]))) if m.actuator_ctrllimited[plane] else math.inf
+    if found != 1 or not math.isfinite(worst) or worst > MAX_TRIM_ACCELERATION / 100 or abs(solution[1]) > limit:
+        raise InputError(f"{where}: with these values the vehicle has no level trim at {_speed(m, d):.4g} m/s inside "
+                         f"the plane's limit (+-{math.degrees(limit):.3g} deg)")
+    # the centre of buoyancy back where the keyframe has it: the slides moved by its offset (x and z, world)
+    load(solution)
+    axes = np.array([m.jnt_axis[_id(m, "joint", j)][[0, 2]] for j in ("surge", "heave")]).T
+    d.qpos[slides] += np.linalg.solve(axes, (cb0 - d.site_xpos[cb])[[0, 2]])
+    mujoco.mj_forward(m, d)
+    return Retrim(d.qpos.copy(), d.qvel.copy(), d.act.copy(), d.ctrl.copy(),
+                  float(np.max(np.abs(d.qacc[hull]))))
+
+
+def _speed(m: mujoco.MjModel, d: mujoco.MjData) -> float:
+    velocity = d.sensordata[m.sensor_adr[_id(m, "sensor", "body_velocity")]:][:3]
+    return float(math.hypot(velocity[0], velocity[2]))
 
 
 def hull_size(f: VehicleFile) -> tuple[float, float]:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 import sys
 import types
 from pathlib import Path
@@ -24,6 +25,7 @@ import numpy as np
 import pytest
 from conftest import one_error_line, run_cli
 
+from auvmj.errors import InputError
 from auvmj.plant import PitchPlant
 from auvmj.vehicle.calibration import solve_parameters
 from auvmj.vehicle.linearise import identify as linearise
@@ -417,6 +419,39 @@ def test_the_fitted_remus_file_is_the_builder_s_with_the_fitted_values(remus_fit
     again = load_vehicle(str(path)).nominal()
     for p in remus_fit["result"].parameters:
         assert again[p.name] == pytest.approx(p.value, rel=1e-9), p
+
+
+def test_a_fitted_remus_file_whose_terms_move_the_trim_is_trimmed_again_and_runs(remus_fit, capsys):
+    """The defaults Z_uud and M_uw move REMUS 100's equilibrium (the fin's lift, the Munk moment): the file
+    identify writes has its trim keyframe solved again, so every command reads it (the keyframe is checked to
+    be a trim) and flies it from there; the starting vehicle's keyframe would be refused."""
+    import dataclasses
+
+    from auvmj.studies.identify import fitted_xml
+    from auvmj.vehicle import vehicle_file as vf
+
+    result = remus_fit["result"]
+    moved = {"Z_uud": 1.2, "M_uw": 0.9}  # as a fit of another vehicle's log might give them
+    nominal = remus_fit["nominal"]
+    params = [p if p.name not in moved else dataclasses.replace(p, value=moved[p.name] * nominal[p.name], fitted=True,
+                                                                interval=0.01 * abs(nominal[p.name]))
+              for p in result.parameters]
+    xml = fitted_xml(dataclasses.replace(result, parameters=params))
+    path = remus_fit["dir"] / "retrimmed.xml"
+    path.write_text(xml)
+    f = vf.read(str(path), "realistic")  # refused if its keyframe were no trim
+    start = mujoco.MjModel.from_xml_string(remus_fit["start"])
+    assert abs(f.model.key_qpos[0][3] - start.key_qpos[0][3]) > math.radians(0.5)  # the plane's trim moved
+    assert "The trim keyframe is solved again for the fitted terms" in xml
+    stale = re.sub(r'<key name="trim"[^>]*/>', re.search(r'<key name="trim"[^>]*/>', remus_fit["start"]).group(0),
+                   xml)
+    path.with_name("stale.xml").write_text(stale)
+    with pytest.raises(InputError, match="is not a trim"):
+        vf.read(str(path.with_name("stale.xml")), "realistic")
+    lead = Path(__file__).resolve().parents[2] / "examples" / "remus100_controllers.py"
+    code, out, _ = cli(capsys, "run", "--vehicle", str(path), "--controller", f"{lead}:Lead", "--duration", "2",
+                       "--json")
+    assert code == 0 and json.loads(out)["vehicle"] == str(path)
 
 
 def test_a_remus_log_without_depth_or_velocities_is_one_line(remus_file, trial, series, capsys):

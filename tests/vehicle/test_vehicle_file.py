@@ -309,3 +309,49 @@ def test_a_vertical_plane_file_has_a_pitch_only_design_model(capsys):
     assert main(["tune", "--on", "realistic", "--vehicle", str(REMUS_FILE), "--controller", "pd_i"]) == 2
     err = capsys.readouterr().err
     assert "cannot be formed on" in err and "-1.65882 / (s^2 + 0.356116 s + 0.702761)" in err and "complex" in err
+
+
+def test_the_trim_solved_again_from_a_moved_keyframe_is_the_builder_s(tmp_path):
+    """solve_vertical_plane_trim, started from a keyframe pushed off the trim (pitch and plane 3 deg off, the
+    thrust 20 % up), finds the trim the REMUS 100 builder solved from its design
+    (remus100.solve_trim), with the centre of buoyancy back where the keyframe put it; a keyframe that is no
+    trim is refused when the file is read."""
+    from auvmj.vehicle import remus100 as R
+
+    built = R.build_remus100(1.5)
+    m = mujoco.MjModel.from_xml_string(built.xml)
+    pitch, hinge = (int(m.jnt_qposadr[m.joint(j).id]) for j in ("pitch", "stern_plane_hinge"))
+    m.key_qpos[0, pitch] += math.radians(3.0)
+    m.key_qpos[0, hinge] -= math.radians(3.0)
+    m.key_ctrl[0, m.actuator("propeller").id] *= 1.2
+    trim = vf.solve_vertical_plane_trim(m, "the test's file")
+    t = built.trim
+    assert trim.qpos[pitch] == pytest.approx(t.pitch_rad, abs=1e-9)
+    assert trim.qpos[hinge] == pytest.approx(t.plane_rad, abs=1e-9)
+    assert trim.ctrl[m.actuator("propeller").id] == pytest.approx(t.thrust_n, rel=1e-8)
+    assert trim.qvel == pytest.approx(np.array(t.qvel), abs=1e-12) and trim.residual < 1e-9
+    d = mujoco.MjData(m)  # the centre of buoyancy: where the moved keyframe has it, then where the trim does
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    mujoco.mj_forward(m, d)
+    cb = m.site("centre_of_buoyancy").id
+    where = d.site_xpos[cb].copy()
+    d.qpos[:], d.qvel[:], d.act[:], d.ctrl[:] = trim.qpos, trim.qvel, trim.act, trim.ctrl
+    mujoco.mj_forward(m, d)
+    assert d.site_xpos[cb] == pytest.approx(where, abs=1e-12)
+    assert np.abs(d.qacc[:3]).max() < 1e-9
+    moved = built.xml.replace(f'act="{R._v(t.act)}"', f'act="{R._v(np.array(t.act) + 0.05)}"', 1)
+    assert moved != built.xml
+    (tmp_path / "moved.xml").write_text(moved)
+    with pytest.raises(InputError, match="keyframe 'trim' is not a trim"):
+        vf.read(str(tmp_path / "moved.xml"))
+
+
+def test_a_trim_that_does_not_exist_is_one_line(tmp_path):
+    """The plane's fin lift made 20 times weaker: the 7 N of net buoyancy needs more plane than its limit."""
+    from auvmj.vehicle import remus100 as R
+
+    m = mujoco.MjModel.from_xml_string(R.build_remus100(1.5).xml)
+    for g in ("fin_lift", "fin_trim_lift"):
+        m.geom_fluid[m.geom(g).id, 4] *= 0.05  # fluidcoef's Kutta lift coefficient (geom_fluid[1:6] = fluidcoef)
+    with pytest.raises(InputError, match=r"^the test's file: with these values the vehicle has no level trim at 1\.5"):
+        vf.solve_vertical_plane_trim(m, "the test's file")
