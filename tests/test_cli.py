@@ -346,7 +346,7 @@ def test_a_full_disk_is_one_line_naming_the_path_and_the_cause(tmp_path, full_di
 def test_the_logs_directory_deleted_during_the_run(tmp_path):
     logs = tmp_path / "logs"
     logs.mkdir()
-    p = start_cli("run", "--controller", "pd", "--duration", "60", "--log", "logs/run.mcap", cwd=tmp_path)
+    p = start_cli("run", "--controller", "pd", "--duration", "25", "--log", "logs/run.mcap", cwd=tmp_path)
     wait_for(lambda: partial_files(logs), "the run to open its log", p)
     for f in logs.iterdir():
         f.unlink()
