@@ -581,10 +581,13 @@ def _smoothed(t: np.ndarray, x: np.ndarray, at: float, half_width_s: float) -> t
     return float(c[2]), float(c[1])
 
 
-def _rate_limited(t: np.ndarray, u: np.ndarray, rate: float, dt: float) -> np.ndarray:
-    """The servo's slewing set-point at the samples: the held command followed at most at ``rate``."""
+def _rate_limited(t: np.ndarray, u: np.ndarray, rate: float, dt: float, start: float | None = None) -> np.ndarray:
+    """The servo's slewing set-point at the samples (each before the sample's command acts): the held command
+    followed at most at ``rate``, from ``start`` at the first sample (the set-point before the log's first
+    command, which the log cannot say: the plane angle there, the servo at rest; without one, the first
+    command)."""
     out = np.empty_like(u)
-    s = float(u[0])
+    s = float(u[0] if start is None else start)
     out[0] = s
     for k in range(1, u.size):
         s += float(np.clip(u[k - 1] - s, -rate * (t[k] - t[k - 1]), rate * (t[k] - t[k - 1])))
@@ -652,7 +655,8 @@ def _build_sequences(vehicle: Vehicle, record: Record, windows: list[Window], na
     nominal = nominal or vehicle.nominal()
     setpoint = None
     if vehicle.mode == "realistic":
-        setpoint = _rate_limited(t, u, nominal["servo_rate_limit"], dt)
+        setpoint = _rate_limited(t, u, nominal["servo_rate_limit"], dt,
+                                 float(record.signals["plane_angle"][0]) if record.has("plane_angle") else None)
     plane_rate = np.gradient(record.signals["plane_angle"], t) if record.has("plane_angle") else None
     # The servo's state is not logged: estimated, it is wrong by a little that decays with its lag, so each
     # window's simulation starts LEAD_LAGS lags before the window and scores only the window's own samples.

@@ -826,3 +826,25 @@ def test_the_identified_file_runs_as_the_vehicle(identified, trial):
     for k in ("b", "a1", "a0"):
         assert getattr(model.plant, k) == pytest.approx(identified["plant"]["linearised"][k], rel=1e-9), k
     assert run_episode(episode_config(s), model=model).metrics.settled
+
+
+def test_a_log_whose_first_command_is_a_step_replays_exactly_from_its_first_sample(tmp_path, capsys):
+    """A run whose step is at t = 0 (`auvmj run`'s default): the first window starts at the log's first sample,
+    with no earlier samples to let an estimated servo state settle. The servo's set-point there is the plane's
+    angle (the servo at rest before the first command), not the first command: the model card's own vehicle
+    then replays its noiseless log exactly (the fit starts at the optimum and stays there). With the first
+    command taken as the set-point, the plane was 1.25 deg RMS off and the cost 0.023 instead of 6e-9."""
+    from auvmj.studies.identify import identify, load_vehicle
+    from auvmj.studies.identify_data import read_record
+
+    code, _, _ = cli(capsys, "run", "--controller", "pd_i", "--mode", "realistic", "--duration", "3", "--log",
+                     str(tmp_path / "step0.mcap"))
+    assert code == 0
+    record = read_record(tmp_path / "step0.mcap")
+    assert abs(record.signals["command"][0]) > math.radians(5.0)  # the first command is the step's kick
+    vehicle = load_vehicle("paper")
+    result = identify(record, vehicle, ["D"], holdout_s=1.0)
+    assert result.cost_initial < 1e-6, result.cost_initial
+    assert result.fit_rms["stern_plane_angle"] < math.radians(1e-3), result.fit_rms
+    d = next(p for p in result.parameters if p.name == "D")
+    assert d.value == pytest.approx(vehicle.nominal()["D"], rel=1e-4)
