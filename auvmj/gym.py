@@ -49,7 +49,8 @@ default the physics step), the command held over it.
   draws a new seed from the environment's generator (``np_random``), so a sequence of episodes is
   fixed by its first seed.
 - Rendering: ``render_mode=None`` (the default; ``render()`` returns None) or ``"rgb_array"``:
-  ``render()`` returns a side view of the hull and stern plane, ``uint8`` (height, width, 3)
+  ``render()`` returns a side view of the hull and stern plane (a vehicle free in surge and heave followed by
+  the camera), ``uint8`` (height, width, 3)
   (keywords ``width=480, height=270``), from MuJoCo's offscreen renderer (:mod:`auvmj.sim.render`).
   ``metadata["render_fps"]`` is the control rate. OpenGL comes from ``MUJOCO_GL``; unset, importing
   this module picks EGL or else OSMesa (:func:`choose_gl_backend`). Without a working backend,

@@ -91,6 +91,35 @@ def test_a_frame_shows_the_hull_and_the_plane_moves_with_its_deflection(env):
     renderer.close()
 
 
+def test_a_vehicle_free_in_surge_and_heave_is_followed_by_the_camera():
+    """REMUS 100 flies 5 m deep and moves on: the frame follows its hull (a tracking camera), whole and in the
+    middle, the stern plane at its left end (the bow to the right, as the paper's hull), at the start and after
+    the vehicle has travelled 3 m."""
+    e = gymnasium.make("auvmj/Pitch-v0", scenario={"vehicle": "remus100", "mode": "realistic", "duration_s": 3.0},
+                       render_mode="rgb_array")
+    try:
+        e.reset(seed=0)
+        for steps in (0, 200):
+            for _ in range(steps):
+                e.step(np.zeros(1, dtype=np.float32))
+            frame = e.render()
+            hull = hull_pixels(frame)
+            assert 0.05 < hull.mean() < 0.5, hull.mean()
+            rows, cols = np.nonzero(hull)
+            assert abs(cols.mean() - 240) < 40 and abs(rows.mean() - 135) < 40
+            assert cols.min() > 0 and cols.max() < frame.shape[1] - 1  # the whole hull: neither end cut
+        physics = e.unwrapped
+        renderer = FrameRenderer(physics.model.xml)
+        seg = renderer.frame(physics._env.physics.data.qpos.copy(), segmentation=True)
+        is_geom = seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
+        fins = is_geom & (seg[..., 0] == mujoco.mj_name2id(renderer.model, mujoco.mjtObj.mjOBJ_GEOM, "stern_plane_fins"))
+        shell = is_geom & (seg[..., 0] == mujoco.mj_name2id(renderer.model, mujoco.mjtObj.mjOBJ_GEOM, "hull_shell"))
+        assert fins.sum() > 20 and np.nonzero(fins)[1].mean() < np.nonzero(shell)[1].mean() - 100  # aft, left
+        renderer.close()
+    finally:
+        e.close()
+
+
 SCRIPT = """
 import sys
 {first}

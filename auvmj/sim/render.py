@@ -33,6 +33,9 @@ CAMERA_DISTANCE_M = 0.85
 CAMERA_AZIMUTH_DEG = 90.0  # the camera on the -y side, looking along +y: the bow (+x) to the right
 CAMERA_ELEVATION_DEG = -10.0
 DEFAULT_WIDTH, DEFAULT_HEIGHT = 480, 270  # pixels, 16:9
+# A vehicle free in surge and heave is followed (a tracking camera on its hull) from this many times its hull's
+# bounding radius (half its length): REMUS 100's 1.6 m hull fills about two thirds of a 16:9 frame.
+TRACKING_DISTANCE_PER_RADIUS = 2.4
 
 
 class RenderUnavailable(InputError):
@@ -82,6 +85,15 @@ class FrameRenderer:
         self.camera.distance = CAMERA_DISTANCE_M
         self.camera.azimuth = CAMERA_AZIMUTH_DEG
         self.camera.elevation = CAMERA_ELEVATION_DEG
+        hull = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "hull")
+        shell = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "hull_shell")
+        if mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, "surge") >= 0 and hull >= 0:
+            # a vehicle free in surge and heave (REMUS 100) flies away from the origin, metres deep: the camera
+            # follows its hull from the same side, far enough for its whole length and the plane at its stern
+            self.camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+            self.camera.trackbodyid = hull
+            radius = float(self.model.geom_rbound[shell]) if shell >= 0 else float(self.model.stat.extent)
+            self.camera.distance = TRACKING_DISTANCE_PER_RADIUS * radius
         self.width, self.height = int(width), int(height)
         self._renderer = None
         self._segmentation = False
@@ -121,6 +133,7 @@ class FrameRenderer:
             self._segmentation = segmentation
         self.data.qpos[:] = qpos
         mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_comPos(self.model, self.data)  # subtree_com: where a tracking camera looks
         renderer.update_scene(self.data, camera=self.camera)
         return renderer.render()
 
