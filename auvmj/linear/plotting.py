@@ -56,15 +56,18 @@ def plot_step_responses(
     return save_png(fig, path, dpi=120)
 
 
-def save_png(fig, path: str | Path, *, dpi: int) -> Path:
-    """Write ``fig`` to ``path`` atomically (a reader never sees half a PNG) and close it."""
+def save_png(fig, path: str | Path, *, dpi: int, tight: bool = False) -> Path:
+    """Write ``fig`` to ``path`` atomically (a reader never sees half a PNG) and close it. ``tight``: the
+    canvas grown or cut to every artist drawn (``bbox_inches="tight"``), for legends placed outside the axes,
+    which ``tight_layout`` leaves out."""
     import matplotlib.pyplot as plt
 
     from auvmj.outputs import atomic_write
 
     path = Path(path)
     fig.tight_layout()
+    extra = {"bbox_inches": "tight", "pad_inches": 0.1} if tight else {}
     try:
-        return atomic_write(path, lambda f: fig.savefig(f, dpi=dpi, format="png"), what="the plot")
+        return atomic_write(path, lambda f: fig.savefig(f, dpi=dpi, format="png", **extra), what="the plot")
     finally:
         plt.close(fig)

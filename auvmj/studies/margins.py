@@ -373,8 +373,9 @@ def plot_margins(rows: Sequence[MarginsRow], path) -> str:
         ax.set_xlim(-extent, extent)
         ax.set_ylim(-extent, extent)
         ax.set_aspect("equal")
-        ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(0.0, -0.14), ncol=2, borderaxespad=0.0)
+        ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(0.0, -0.18), ncol=2, borderaxespad=0.0)  # below "Re L"
     from auvmj.linear.plotting import save_png
 
-    return str(save_png(fig, path, dpi=110))  # its own temporary file, renamed when complete
+    # tight: the legends below the axes and the titles above are in the picture (tight_layout left them cut)
+    return str(save_png(fig, path, dpi=110, tight=True))  # its own temporary file, renamed when complete
 
