@@ -189,6 +189,15 @@ def _save(fig, path: Path) -> None:
         plt.close(fig)
 
 
+def _tick_label(controller: str, width: int = 14) -> str:
+    """A controller's id as a tick label: a long ``file.py:Class`` broken after its colon (two lines), so
+    that neighbouring ids do not run into each other."""
+    if len(controller) > width and ":" in controller:
+        head, tail = controller.rsplit(":", 1)
+        return f"{head}:\n{tail}"
+    return controller
+
+
 def distributions_figure(plt, campaign: Campaign, t: pa.Table, cid: np.ndarray):
     """A box per controller for each plotted metric, every episode's value on top (so that a few
     values or identical ones are seen), the criterion's bound as a dashed line."""
@@ -197,8 +206,8 @@ def distributions_figure(plt, campaign: Campaign, t: pa.Table, cid: np.ndarray):
     for ax, m in zip(np.atleast_1d(axes), PLOTTED):
         v = _column(t, m)
         data = [v[(cid == c) & np.isfinite(v)] for c in campaign.controllers]
-        ax.boxplot([d if d.size else [np.nan] for d in data], tick_labels=list(campaign.controllers),
-                   showfliers=False)
+        labels = [_tick_label(c) for c in campaign.controllers]
+        ax.boxplot([d if d.size else [np.nan] for d in data], tick_labels=labels, showfliers=False)
         rng = np.random.default_rng(0)  # a fixed jitter: the same figure every time
         for i, d in enumerate(data):
             ax.plot(1 + i + rng.uniform(-0.15, 0.15, d.size), d, linestyle="none", marker=MARKERS[i % len(MARKERS)],
@@ -209,7 +218,9 @@ def distributions_figure(plt, campaign: Campaign, t: pa.Table, cid: np.ndarray):
         ax.set_ylabel(_label(m))
         ax.tick_params(axis="x", labelrotation=30 if n > 3 else 0, labelsize=8)
         if any(c.metric == m for c in campaign.criteria):
-            ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.18 - 0.05 * (n > 3)), frameon=False)
+            two_lines = any("\n" in label for label in labels)  # the legend below the tick labels, however tall
+            ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.18 - 0.05 * (n > 3) - 0.07 * two_lines),
+                      frameon=False)
     fig.tight_layout()
     return fig
 
