@@ -128,11 +128,11 @@ def _trim_batch(m: mujoco.MjModel, n: int, threads: int) -> mj_batch.Batch:
     return b
 
 
-def _held(b: mj_batch.Batch, n: int, steps: int) -> np.ndarray:
-    """The trim controls, the stern plane 0.01 rad off its trim, held for ``steps`` steps: (n, steps, nu)."""
-    ctrl = b.bind("ctrl").copy()
-    ctrl[:, 0] += 0.01
-    return np.ascontiguousarray(np.repeat(ctrl[:, None, :], steps, axis=1))
+def _held(trim_ctrl: np.ndarray, n: int, steps: int) -> np.ndarray:
+    """The trim controls (nu,), the stern plane 0.01 rad off its trim, held for ``steps`` steps: (n, steps, nu)."""
+    ctrl = np.array(trim_ctrl, dtype=float)
+    ctrl[0] += 0.01
+    return np.ascontiguousarray(np.broadcast_to(ctrl, (n, steps, ctrl.size)))
 
 
 def open_loop(model, n: int, steps: int, threads: int, per_call: int | None = None, record: bool = True) -> float:
@@ -141,7 +141,7 @@ def open_loop(model, n: int, steps: int, threads: int, per_call: int | None = No
     m = batch_module._compile(model)  # the model the engine steps (sensors and contacts off)
     per = steps if per_call is None else per_call
     b = _trim_batch(m, n, threads)
-    control = _held(b, n, per)
+    control = _held(b.bind("ctrl")[0], n, per)
     out = {FULL_PHYSICS: np.empty((n, per, mujoco.mj_stateSize(m, FULL_PHYSICS)))} if record else None
     items = (FULL_PHYSICS,) if record else ()
     t0 = time.perf_counter()
@@ -153,10 +153,9 @@ def open_loop(model, n: int, steps: int, threads: int, per_call: int | None = No
 def open_loop_rollout(model, n: int, steps: int, threads: int) -> float:
     """The same as ``open_loop(model, n, steps, threads)`` on ``mujoco.rollout``: one call from the trim."""
     m = batch_module._compile(model)
-    b = _trim_batch(m, n, 1)
-    control = _held(b, n, steps)
     d = mujoco.MjData(m)
     batch_module.reset_to_trim(m, d)
+    control = _held(d.ctrl, n, steps)
     state0 = np.empty(mujoco.mj_stateSize(m, FULL_PHYSICS))
     mujoco.mj_getState(m, d, state0, FULL_PHYSICS)
     state0 = np.ascontiguousarray(np.repeat(state0[None], n, axis=0))
@@ -240,7 +239,8 @@ def libraries(repeats: int, quick: bool, threads: int) -> dict:
             rows = {"batch": [], "rollout": []}
             for r in range(repeats):
                 for k in (("batch", "rollout") if r % 2 == 0 else ("rollout", "batch")):
-                    rows[k].append(open_loop(model, n, steps, t) if k == "batch" else open_loop_rollout(model, n, steps, t))
+                    run = open_loop if k == "batch" else open_loop_rollout
+                    rows[k].append(run(model, n, steps, t))
             out[f"{name}_{t}_thread{'s' if t > 1 else ''}"] = {
                 "batch_us_per_step": statistics.median(rows["batch"]) * 1e6 / (n * steps),
                 "rollout_us_per_step": statistics.median(rows["rollout"]) * 1e6 / (n * steps),
@@ -266,13 +266,15 @@ def print_remus(r: dict) -> None:
     print(f"  start-up of the batch (compile, discretise, checks, reset; one control period's batch): "
           f"{r['start_up_ms']:.1f} ms, {r['ratio_with_start_up'] / r['ratio'] - 1:.1%} of these {r['duration_s']:g} s "
           "episodes")
-    print(f"  closed loop once running / bare mj_step: {r['ratio']:.2f}x, paired median (fastest rounds {fastest:.2f}x; "
+    print(f"  closed loop once running / bare mj_step: {r['ratio']:.2f}x, paired median (fastest rounds "
+          f"{fastest:.2f}x; "
           f"target <= {r['target']}x: {'met' if r['ratio'] <= r['target'] else 'NOT met'})")
 
 
 WHY_BATCH = ("the engine's physics is mujoco.batch.Batch: it replaced the engine's own mujoco.rollout backend (state "
-             "carried by the engine, episodes split across Python threads), measured 3-15 % faster in closed loop with "
-             "the same trajectories bit for bit (docs/batched-engine.md); that backend is removed")
+             "carried by the engine, episodes split across Python threads), which it was faster than in closed loop, "
+             "measured side by side with the same trajectories bit for bit before that backend was removed (the "
+             "figures: docs/batched-engine.md)")
 
 
 def print_libraries(f: dict) -> None:

@@ -388,6 +388,19 @@ def transfer_function(A: np.ndarray, B: np.ndarray, output: str = "pitch") -> tu
     return np.trim_zeros(np.where(np.abs(num[0]) < 1e-12 * np.max(np.abs(num[0])), 0.0, num[0]), "f"), den
 
 
+def depth_autopilot(delta0: float, target_depth: float):
+    """The autopilot the model card's manoeuvres fly (its 5 m depth change, flown alike by this reference and by
+    the MuJoCo model in the tests): the depth error (m) to a pitch reference (rad, P of 0.15 rad/m, limited to
+    +-0.35 rad, 20 deg), pitch and pitch rate to the plane (PD: 2 and 1.5 s) about the trim plane angle
+    ``delta0`` (rad), limited to +-0.43 rad; nose down to dive. ``autopilot(t, y)`` with
+    y = (u, w, q, depth, theta, plane), as :func:`simulate`'s states and the tests' MuJoCo runs give them."""
+    def autopilot(time, y):
+        _u, _w, q, depth, theta, _plane = y
+        theta_ref = float(np.clip(-0.15 * (target_depth - depth), -0.35, 0.35))
+        return float(np.clip(delta0 + 2.0 * (theta - theta_ref) + 1.5 * q, -0.43, 0.43))
+    return autopilot
+
+
 def pitch_only_tf(c: PresteroCoefficients, speed: float) -> tuple[np.ndarray, np.ndarray]:
     """Pitch alone (w = 0, level, neutral buoyancy): M_uud U^2 / ((I_y - M_qdot) s^2 - M_uq U s + z_g W)."""
     j = c.i_yy_kg_m2 - c.M_qdot

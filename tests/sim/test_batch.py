@@ -151,9 +151,14 @@ def test_mixed_batch_equals_each_episode_alone(ideal, realistic):
         assert alone.signals["t"][-1] == pytest.approx(c.duration_s, abs=1e-9)
 
 
+def _unstable(ideal):
+    """The ideal model with a negative pitch damping (-50 N m s/rad): the hull runs away; its pitch rate passes
+    100 rad/s near t = 0.12 s."""
+    return dataclasses.replace(ideal, xml=re.sub(r'damping="[0-9.e+-]+"', 'damping="-50"', ideal.xml, count=1))
+
+
 def test_a_diverging_episode_stops_alone_with_its_index_time_and_state(ideal):
-    # Negative pitch damping: the hull runs away; its pitch rate passes 100 rad/s near t = 0.12 s.
-    unstable = dataclasses.replace(ideal, xml=re.sub(r'damping="[0-9.e+-]+"', 'damping="-50"', ideal.xml, count=1))
+    unstable = _unstable(ideal)
     good = step_config(make("pd_i"), ONE_DEG, duration_s=2.0)
     result = run_batch([good, good, good], models=[ideal, unstable, ideal])
     assert set(result.errors) == {1} and result.episodes[1] is None
@@ -337,7 +342,7 @@ def test_one_thread_or_two_step_the_loops_bits_and_see_the_same_divergence(ideal
                step_config(make("i_2nd"), THREE_DEG, duration_s=0.6, step_time_s=0.1, mode="realistic"),
                step_config(make("i_pd"), ONE_DEG, duration_s=0.3, mode="realistic"), *remus_configs[:2]]
     models = [ideal, realistic, realistic, remus, remus]
-    unstable = dataclasses.replace(ideal, xml=re.sub(r'damping="[0-9.e+-]+"', 'damping="-50"', ideal.xml, count=1))
+    unstable = _unstable(ideal)
     bad = [step_config(make("pd_i"), ONE_DEG, duration_s=0.3), step_config(make("pd_i"), ONE_DEG, duration_s=0.3),
            step_config(make("pd_i"), ONE_DEG, duration_s=0.3, mode="realistic")]
     bad_models = [ideal, unstable, _resetting(realistic)]

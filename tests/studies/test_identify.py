@@ -295,15 +295,6 @@ def _mujoco_flight(xml, n, autopilot):
     return rows
 
 
-def _depth_autopilot(trim_plane, target):
-    """tests/vehicle/test_remus100_dynamics.py's: depth error to a pitch reference (P, 20 deg limit), PD on pitch."""
-    def autopilot(t, y):
-        _u, _w, q, depth, theta, _plane = y
-        theta_ref = float(np.clip(-0.15 * (target - depth), -0.35, 0.35))
-        return float(np.clip(trim_plane + 2.0 * (theta - theta_ref) + 1.5 * q, -0.43, 0.43))
-    return autopilot
-
-
 def _errors(mj, ref):
     """Largest difference over the run as a share of the reference's excursion (speed: relative), as the card's."""
     out = {}
@@ -395,10 +386,10 @@ def test_a_remus_log_of_another_simulator_gives_a_vehicle_that_predicts_a_second
     target = DEFAULT_DEPTH_M + 5.0
     truth = remus_fit["truth"]
     ref = _reference_flight(truth, remus_fit["servo"], 2001,
-                            autopilot=_depth_autopilot(prestero.trim(truth, 1.5).delta_rad, target))
+                            autopilot=prestero.depth_autopilot(prestero.trim(truth, 1.5).delta_rad, target))
     trim_plane = float(mujoco.MjModel.from_xml_string(remus_fit["start"]).key_ctrl[0][0])
-    fitted = _errors(_mujoco_flight(remus_fit["xml"], 2001, _depth_autopilot(trim_plane, target)), ref)
-    card = _errors(_mujoco_flight(remus_fit["start"], 2001, _depth_autopilot(trim_plane, target)), ref)
+    fitted = _errors(_mujoco_flight(remus_fit["xml"], 2001, prestero.depth_autopilot(trim_plane, target)), ref)
+    card = _errors(_mujoco_flight(remus_fit["start"], 2001, prestero.depth_autopilot(trim_plane, target)), ref)
     assert ref[-1, 5] - ref[0, 5] > 4.0  # it went down
     tolerance = {"depth": 0.005, "pitch": 0.02, "plane": 0.05, "speed": 0.002}
     for name, limit in tolerance.items():

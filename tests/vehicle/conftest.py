@@ -85,13 +85,7 @@ def run_reference(c, plane_seq=None, duration=0.0, autopilot=None, servo=None, s
     return out
 
 
-def depth_autopilot(delta0, target_depth):
-    """Depth error to a pitch reference (P, limited to 20 deg), pitch and rate to the plane (PD): nose down to dive."""
-    def ap(time, y):
-        _u, _w, q, z, theta, _plane = y
-        theta_ref = float(np.clip(-0.15 * (target_depth - z), -0.35, 0.35))
-        return float(np.clip(delta0 + 2.0 * (theta - theta_ref) + 1.5 * q, -0.43, 0.43))
-    return ap
+depth_autopilot = prestero.depth_autopilot  # the card's manoeuvres' autopilot
 
 
 DEPTH_CHANGE_S = 20.0  # the 5 m depth change both models fly (4.4 m reached in 20 s)
